@@ -4,10 +4,11 @@ The public surface is re-exported here; see ``kmfjax.dq`` for the
 dual-quaternion kernels (quaternions ``[w, x, y, z]``, DQs ``[real, dual]``).
 """
 
-from . import dq
+from . import dq, regression
 from .dq import *  # noqa: F401,F403  (curated by kmfjax.dq.__all__)
 from .dq import __all__ as _dq_all
+from .regression import RegressionConfig, dqreg, dqreg_fused
 
 __version__ = "0.1.0"
 
-__all__ = ["dq", "__version__", *_dq_all]
+__all__ = ["dq", "regression", "RegressionConfig", "dqreg", "dqreg_fused", "__version__", *_dq_all]

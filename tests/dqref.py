@@ -112,3 +112,58 @@ def dh_chain(q, a=0.05, alpha=None, d=None):
 
 
 CONTINUUM9_ALPHA = np.array([1, 1, -1, 1, -1, 1, -1, 1, 0]) * np.pi / 2
+
+
+def qpow_unit(r, w):
+    """Power of unit quaternions by axis-angle: ``(cos(w a), sin(w a) axis)``, ``a = acos(s)``."""
+    r = np.where(r[..., :1] < 0, -r, r)
+    s = np.clip(r[..., 0], -1.0, 1.0)
+    v = r[..., 1:]
+    n = np.linalg.norm(v, axis=-1)
+    half = np.arctan2(n, s)
+    axis = np.where(n[..., None] > 1e-300, v / np.maximum(n, 1e-300)[..., None], 0.0)
+    wh = np.asarray(w) * half
+    return np.concatenate([np.cos(wh)[..., None], np.sin(wh)[..., None] * axis], axis=-1)
+
+
+def dqlc(Q, w):
+    """Eq. 16 in float64 NumPy: ``prod r_i^{w_i} + eps/2 (sum w_i t_i) prod``. ``Q (k, 8), w (k,)``."""
+    rw = qpow_unit(Q[:, :4], w)
+    rot = rw[0]
+    for j in range(1, len(rw)):
+        rot = qmul(rot, rw[j])
+    t = (np.asarray(w)[:, None] * translation(Q)).sum(0)
+    return pose_dq(t[None], rot[None])[0]
+
+
+def slsqp_dqreg(d, Q, lo, hi, mask=None, starts=(None,)):
+    """Float64 SciPy SLSQP solve of ``min_w dq_dist(d, dqlc(Q, w))`` on a box.
+
+    ``d (8,)`` or ``(n, 8)`` with ``Q (k, 8)`` or ``(n, k, 8)`` (fused: summed
+    distances). Returns ``(w, value)`` of the best of the given starts.
+    """
+    from scipy.optimize import minimize
+
+    fused = np.ndim(d) == 2
+    D = np.atleast_2d(d)
+    Qs = Q if fused else Q[None]
+    k = Qs.shape[1]
+    mask = np.ones(k) if mask is None else np.asarray(mask, dtype=float)
+    bounds = [(lo, hi) if m else (0.0, 0.0) for m in mask]
+
+    def value(w):
+        return sum(dq_dist(Di[None], dqlc(Qi, w)[None])[0] for Di, Qi in zip(D, Qs))
+
+    def objective(w):
+        # Per point: squared distance (same minimiser, smooth); fused: Eq. 29.
+        return value(w) if fused else value(w) ** 2
+
+    best = None
+    for s in starts:
+        x0 = np.zeros(k) if s is None else np.asarray(s, dtype=float) * mask
+        res = minimize(objective, x0, method="SLSQP", bounds=bounds, options={"ftol": 1e-14, "maxiter": 500})
+        w = np.clip(res.x, [b[0] for b in bounds], [b[1] for b in bounds])
+        v = value(w)
+        if best is None or v < best[1]:
+            best = (w, v)
+    return best

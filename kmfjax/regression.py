@@ -1,0 +1,328 @@
+"""Dual-quaternion regression (paper Eqs. 13-16, 25 and 29) by projected gradient descent.
+
+The controller needs, at every step and for every control point, weights
+``w`` that combine the ``k`` remembered displacements ``Q`` into the desired
+displacement ``d``: ``min_w dq_dist(d, dqlc(Q, w))`` over a box. The paper
+solved it with MATLAB's ``fmincon``; here it is a fixed number of optax
+iterations inside ``lax.scan`` (static shapes, jit- and vmap-able over
+control points and episodes):
+
+1. start at ``w = 0`` (``dqlc`` of zero weights is the identity, so the start
+   is "do nothing"), at a caller's warm start, at the linearised
+   least-squares solution (``warm_start="linear"``), or at that solution
+   refined by a few projected Gauss-Newton steps on the exact residual
+   (``"gauss_newton"``, the default: the problem is a small nonlinear least
+   squares, and plain first-order descent is slow on its ill-conditioned
+   instances);
+2. each iteration: gradient of the objective, an optax update (Adam or SGD
+   with momentum, cosine-decayed learning rate), then
+   ``optax.projections.projection_box`` onto ``[w_min, w_max]^k`` and zeroing
+   of masked observations;
+3. the best iterate seen is returned, so the result is never worse than the
+   start (in particular never worse than ``w = 0``).
+
+The per-point objective is the squared distance (smooth at zero); the
+reported value is the distance. The fused objective (Eq. 29) is the sum of
+the points' distances, each smoothed as ``sqrt(d^2 + delta^2)`` so that its
+gradient exists at zero; ``fused_objective="sum_sq"`` sums squares instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from .dq import dq_canonical, dq_dist_sq, dq_identity, dq_rel, dq_translation, dqlc, qcanonical, qlog
+from .dq._safe import as_float, safe_sqrt
+
+__all__ = ["RegressionConfig", "dqreg", "dqreg_fused", "linear_warm_start"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RegressionConfig:
+    """Settings of the projected-gradient solver (hashable: a static jit argument).
+
+    Defaults (Adam, learning rate 0.1, 25 iterations after a Gauss-Newton
+    warm start of 3 steps) come from ``experiments/bench_regression.py``: on
+    200 random problems the float32 result was within 1.1e-4 of the float64
+    SLSQP optimum in every case, at 17 ms per 1,024 problems on 2 CPU cores;
+    a zero start still had gaps up to 3e-3 after 200 iterations and the
+    linear start alone up to 7e-4 after 50.
+
+    Attributes:
+      optimizer: ``"adam"`` or ``"sgd"`` (SGD with momentum).
+      learning_rate: initial step of the optimiser.
+      lr_decay: final learning rate as a fraction of the initial one (cosine
+        decay over ``iterations``); 1.0 keeps it constant.
+      momentum: momentum of ``"sgd"`` (ignored by Adam).
+      iterations: fixed number of PGD iterations (per-point ``dqreg``).
+      fused_iterations: PGD iterations of ``dqreg_fused``. Its sum of
+        distances is less smooth than a sum of squares: on 48 random
+        3-point problems, 25 iterations left it up to 2.5e-4 above the best
+        per-point solution applied to all points, 100 iterations never.
+      w_min, w_max: the box on every weight.
+      warm_start: ``"zero"`` (start at ``w = 0``), ``"linear"`` (start at
+        the box-clipped linearised least-squares solution) or
+        ``"gauss_newton"`` (the linear start refined by ``gn_steps``
+        projected Gauss-Newton steps on the exact residual).
+      gn_steps: Gauss-Newton refinements of the ``"gauss_newton"`` start.
+      ridge: Tikhonov term of the linear warm start (relative to the trace).
+      fused_objective: ``"sum_dist"`` (Eq. 29) or ``"sum_sq"``.
+      smoothing: ``delta`` of the smoothed distance in the fused objective.
+    """
+
+    optimizer: Literal["adam", "sgd"] = "adam"
+    learning_rate: float = 0.1
+    lr_decay: float = 0.01
+    momentum: float = 0.9
+    iterations: int = 25
+    fused_iterations: int = 100
+    w_min: float = -2.0
+    w_max: float = 2.0
+    warm_start: Literal["zero", "linear", "gauss_newton"] = "gauss_newton"
+    gn_steps: int = 3
+    ridge: float = 1e-6
+    fused_objective: Literal["sum_dist", "sum_sq"] = "sum_dist"
+    smoothing: float = 1e-6
+
+    def __post_init__(self):
+        if self.optimizer not in ("adam", "sgd"):
+            raise ValueError(f"regression.optimizer must be 'adam' or 'sgd', got {self.optimizer!r}")
+        if self.warm_start not in ("zero", "linear", "gauss_newton"):
+            raise ValueError(
+                f"regression.warm_start must be 'zero', 'linear' or 'gauss_newton', got {self.warm_start!r}"
+            )
+        if not int(self.gn_steps) >= 0:
+            raise ValueError(f"regression.gn_steps must be >= 0, got {self.gn_steps}")
+        if self.fused_objective not in ("sum_dist", "sum_sq"):
+            raise ValueError(
+                f"regression.fused_objective must be 'sum_dist' or 'sum_sq', got {self.fused_objective!r}"
+            )
+        if not int(self.iterations) >= 1:
+            raise ValueError(f"regression.iterations must be >= 1, got {self.iterations}")
+        if not int(self.fused_iterations) >= 1:
+            raise ValueError(f"regression.fused_iterations must be >= 1, got {self.fused_iterations}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"regression.learning_rate must be > 0, got {self.learning_rate}")
+        if not 0 < self.lr_decay <= 1:
+            raise ValueError(f"regression.lr_decay must be in (0, 1], got {self.lr_decay}")
+        if not self.w_min < self.w_max:
+            raise ValueError(f"regression.w_min must be < w_max, got [{self.w_min}, {self.w_max}]")
+        if not (self.w_min <= 0 <= self.w_max):
+            raise ValueError(
+                f"regression box [{self.w_min}, {self.w_max}] must contain 0 (w = 0 is the 'do nothing' start)"
+            )
+
+
+def _optimizer(config: RegressionConfig, iterations: int) -> optax.GradientTransformation:
+    lr = optax.cosine_decay_schedule(config.learning_rate, iterations, alpha=config.lr_decay)
+    if config.optimizer == "adam":
+        return optax.adam(lr)
+    return optax.sgd(lr, momentum=config.momentum)
+
+
+def _features(Q: jnp.ndarray) -> jnp.ndarray:
+    """Linearisation of displacements: ``[log r (3), t/2 (3)]``. ``(..., 8) -> (..., 6)``.
+
+    To first order ``dq_dist(d, dqlc(Q, w)) ~= || sum_i w_i f(Q_i) - f(d) ||``:
+    the translation part is exactly linear and the rotation part is linear
+    up to commutators of the small rotations.
+    """
+    rot = qlog(qcanonical(Q[..., :4]))[..., 1:]
+    return jnp.concatenate([rot, 0.5 * dq_translation(Q)], axis=-1)
+
+
+def linear_warm_start(d: jnp.ndarray, Q: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig) -> jnp.ndarray:
+    """Box-clipped ridge least-squares weights of the linearised problem.
+
+    ``d: (n, 8)`` desired displacements, ``Q: (n, k, 8)``, ``mask: (k,)``.
+    Solves ``min_w sum_i || F_i^T w - f(d_i) ||^2`` (all ``n`` points share
+    ``w``; ``n = 1`` is the per-point case). Returns ``(k,)``.
+    """
+    F = _features(Q) * mask[None, :, None]  # (n, k, 6)
+    g = _features(d)  # (n, 6)
+    A = jnp.einsum("nkf,njf->kj", F, F)
+    b = jnp.einsum("nkf,nf->k", F, g)
+    k = A.shape[-1]
+    lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)
+    # Masked rows become identity rows so the system stays well posed.
+    A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
+    w = jnp.linalg.solve(A, b)
+    w = jnp.where(jnp.isfinite(w), w, 0.0)
+    return optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+
+
+def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
+    """Stacked ``vec8(dq_rel) - identity`` of every point, ``(n * 8,)``.
+
+    Its squared norm is ``sum_i weights_i dq_dist(D_i, dqlc(Qs_i, w))^2``.
+    """
+    n = Qs.shape[0]
+    rel = dq_canonical(dq_rel(D, dqlc(Qs, jnp.broadcast_to(w, (n, w.shape[0])))))
+    return (jnp.sqrt(weights)[:, None] * (rel - dq_identity(rel.dtype))).reshape(-1)
+
+
+def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool = False) -> jnp.ndarray:
+    """``config.gn_steps`` projected, ridge-damped Gauss-Newton steps from ``w``.
+
+    With ``irls`` the point weights are divided by the points' current
+    distances at every step (iteratively reweighted least squares), so the
+    steps minimise the sum of distances (Eq. 29) rather than of squares.
+    """
+    k = w.shape[0]
+    floor = jnp.asarray(max(config.smoothing, 1e-6), Qs.dtype)
+
+    def point_weights(w):
+        if not irls:
+            return weights
+        d = safe_sqrt(dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], k)))))
+        return weights / jnp.maximum(d, floor)
+
+    def total(w):
+        d2 = dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], k))))
+        return jnp.sum(weights * (jnp.sqrt(d2 + floor**2) if irls else d2))
+
+    def step(w, _):
+        pw = point_weights(w)
+        r = _residual(D, Qs, pw, w)
+        J = jax.jacfwd(lambda x: _residual(D, Qs, pw, x))(w) * mask[None, :]
+        A = J.T @ J
+        lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)
+        A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
+        delta = jnp.linalg.solve(A, J.T @ r)
+        delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
+        w_new = optax.projections.projection_box(w - delta, config.w_min, config.w_max) * mask
+        # Keep a step only if it does not increase the objective.
+        return jnp.where(total(w_new) <= total(w), w_new, w), None
+
+    w, _ = jax.lax.scan(step, w, None, length=config.gn_steps)
+    return w
+
+
+def _start(D, Qs, weights, mask, config: RegressionConfig, irls: bool = False) -> jnp.ndarray:
+    """The configured starting point, ``(k,)``."""
+    k = Qs.shape[1]
+    if config.warm_start == "zero":
+        return jnp.zeros(k, Qs.dtype)
+    w = linear_warm_start(D, Qs * (weights > 0)[:, None, None], mask, config)
+    if config.warm_start == "gauss_newton":
+        w = _gauss_newton(D, Qs, weights, mask, w, config, irls=irls)
+    return w
+
+
+def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig, iterations: int):
+    """PGD with best-iterate tracking. ``objective: (k,) -> ()``."""
+    opt = _optimizer(config, iterations)
+    value_and_grad = jax.value_and_grad(objective)
+
+    def project(w):
+        return optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+
+    def body(carry, _):
+        w, state, best_w, best_f = carry
+        f, g = value_and_grad(w)
+        better = f < best_f
+        best_w = jnp.where(better, w, best_w)
+        best_f = jnp.where(better, f, best_f)
+        updates, state = opt.update(g, state, w)
+        w = project(optax.apply_updates(w, updates))
+        return (w, state, best_w, best_f), None
+
+    w0 = project(w0)
+    inf = jnp.asarray(jnp.inf, dtype=w0.dtype)
+    carry = (w0, opt.init(w0), w0, inf)
+    (w, _, best_w, best_f), _ = jax.lax.scan(body, carry, None, length=iterations)
+    f = objective(w)
+    better = f < best_f
+    return jnp.where(better, w, best_w)
+
+
+def _prepare(Q, mask, w0, dtype_source):
+    Q = as_float(Q)
+    k = Q.shape[-2]
+    dtype = Q.dtype
+    mask = jnp.ones((k,), dtype) if mask is None else jnp.asarray(mask).astype(dtype)
+    if mask.shape != (k,):
+        raise ValueError(f"mask must have shape ({k},), got {mask.shape}")
+    if w0 is not None:
+        w0 = jnp.asarray(w0, dtype=dtype)
+        if w0.shape != (k,):
+            raise ValueError(f"warm start w0 must have shape ({k},), got {w0.shape}")
+    return Q, mask, w0
+
+
+def dqreg(d, Q, config: RegressionConfig = RegressionConfig(), mask=None, w0=None):
+    """Weights of the ``k`` observations that best reproduce ``d`` (Eqs. 13, 25).
+
+    Args:
+      d: ``(8,)`` desired displacement DQ.
+      Q: ``(k, 8)`` observation DQs (displacements).
+      config: solver settings.
+      mask: optional ``(k,)`` validity mask; masked observations get weight 0.
+      w0: optional ``(k,)`` warm start (overrides ``config.warm_start``).
+
+    Returns:
+      ``(w, dist)``: ``w (k,)`` in ``[w_min, w_max]`` (0 where masked) and the
+      achieved ``dq_dist(d, dqlc(Q, w))``. Batch with ``jax.vmap``.
+    """
+    Q, mask, w0 = _prepare(Q, mask, w0, d)
+    d = jnp.asarray(d, dtype=Q.dtype)
+    if d.shape != (8,) or Q.ndim != 2 or Q.shape[-1] != 8:
+        raise ValueError(f"dqreg takes d (8,) and Q (k, 8); got {d.shape} and {Q.shape} (use jax.vmap to batch)")
+
+    def objective(w):
+        return dq_dist_sq(d, dqlc(Q, w))
+
+    if w0 is None:
+        w0 = _start(d[None], Q[None], jnp.ones((1,), Q.dtype), mask, config)
+    w = _solve(objective, w0, mask, config, config.iterations)
+    return w, safe_sqrt(objective(w))
+
+
+def dqreg_fused(D, Qs, config: RegressionConfig = RegressionConfig(), point_mask=None, mask=None, w0=None):
+    """One weight vector for all control points (Eq. 29).
+
+    Args:
+      D: ``(n, 8)`` desired displacements, one per control point.
+      Qs: ``(n, k, 8)`` each point's displacement in the ``k`` shared
+        observations.
+      config: solver settings (``fused_objective`` picks sum of distances or
+        of squared distances).
+      point_mask: optional ``(n,)``; points with 0 do not count.
+      mask: optional ``(k,)`` observation validity mask.
+      w0: optional ``(k,)`` warm start.
+
+    Returns:
+      ``(w, dist)``: ``w (k,)`` and the achieved summed distance
+      ``sum_i point_mask_i dq_dist(D_i, dqlc(Qs_i, w))``.
+    """
+    Qs = as_float(Qs)
+    if Qs.ndim != 3 or Qs.shape[-1] != 8:
+        raise ValueError(f"dqreg_fused takes Qs (n, k, 8), got {Qs.shape}")
+    n = Qs.shape[0]
+    _, mask, w0 = _prepare(Qs[0], mask, w0, D)
+    D = jnp.asarray(D, dtype=Qs.dtype)
+    if D.shape != (n, 8):
+        raise ValueError(f"dqreg_fused takes D ({n}, 8) for Qs {Qs.shape}, got {D.shape}")
+    pm = jnp.ones((n,), Qs.dtype) if point_mask is None else jnp.asarray(point_mask).astype(Qs.dtype)
+    if pm.shape != (n,):
+        raise ValueError(f"point_mask must have shape ({n},), got {pm.shape}")
+    delta2 = jnp.asarray(config.smoothing**2, Qs.dtype)
+
+    def per_point_sq(w):
+        return dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (n, w.shape[0]))))
+
+    def objective(w):
+        d2 = per_point_sq(w)
+        if config.fused_objective == "sum_sq":
+            return jnp.sum(pm * d2)
+        return jnp.sum(pm * jnp.sqrt(d2 + delta2))
+
+    if w0 is None:
+        w0 = _start(D, Qs, pm, mask, config, irls=config.fused_objective == "sum_dist")
+    w = _solve(objective, w0, mask, config, config.fused_iterations)
+    return w, jnp.sum(pm * safe_sqrt(per_point_sq(w)))
