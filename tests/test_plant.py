@@ -1,0 +1,167 @@
+"""The MJX plant: poses against a NumPy DH chain, modes, batching, errors, CPU flags."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import kmfjax.dq as kd
+from dqref import CONTINUUM9_ALPHA, dh_chain
+from kmfjax import robots
+from kmfjax.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
+
+ALL_SITES = [f"link{i}_end" for i in range(1, 10)]
+
+
+@pytest.fixture(scope="module")
+def c9():
+    return robots.make("continuum9", sites=ALL_SITES)
+
+
+@pytest.fixture(scope="module")
+def kin(c9):
+    return make_plant(c9)
+
+
+def test_mjx_site_poses_match_numpy_dh_chain(kin, rng):
+    qs = rng.uniform(-np.pi, np.pi, (16, 9))
+    poses = np.asarray(jax.jit(jax.vmap(lambda q: poses_at(kin, q)))(qs.astype(np.float32)))
+    for q, P in zip(qs, poses):
+        Ts = dh_chain(q, a=0.05, alpha=CONTINUUM9_ALPHA)
+        want = np.stack([T[:3, 3] for T in Ts])
+        np.testing.assert_allclose(np.asarray(kd.dq_translation(P)), want, atol=1e-6)
+        R = np.asarray(kd.quat_to_matrix(P[:, :4]))
+        np.testing.assert_allclose(R, np.stack([T[:3, :3] for T in Ts]), atol=1e-6)
+
+
+def test_table2_target_reproduces_paper(kin):
+    from kmfjax.targets import named_task
+
+    task = named_task(kin, "table2")
+    ee = task.targets[-1]
+    np.testing.assert_allclose(np.asarray(kd.dq_translation(ee)), [0.4218, 0.0240, 0.0605], atol=6e-5)
+    np.testing.assert_allclose(np.asarray(kd.quat_to_euler_zyx(ee[:4])), [0.6202, -0.6009, 2.7578], atol=1e-4)
+
+
+def test_controller_interface_observe_actuate(kin):
+    s = reset(kin)
+    P0 = observe(kin, s)
+    assert P0.shape == (9, 8)
+    s1 = actuate(kin, s, jnp.full(9, 0.1))
+    np.testing.assert_allclose(np.asarray(joint_positions(kin, s1)), 0.1, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(observe(kin, s1)), np.asarray(poses_at(kin, jnp.full(9, 0.1))), atol=1e-6)
+
+
+def test_enabled_joints_and_clipping(c9):
+    plant = make_plant(c9, PlantConfig(n_enabled=2))
+    s = actuate(plant, reset(plant), jnp.full(9, 0.3))
+    q = np.asarray(joint_positions(plant, s))
+    np.testing.assert_allclose(q, [0] * 7 + [0.3, 0.3], atol=1e-7)
+    s = actuate(plant, s, jnp.full(9, 10.0))
+    np.testing.assert_allclose(np.asarray(joint_positions(plant, s))[-2:], np.pi, atol=1e-6)
+
+
+def test_dynamic_converges_and_agrees_with_kinematic(c9, kin):
+    dyn = make_plant(c9, PlantConfig(mode="dynamic", substeps=4))
+    b = jnp.asarray(np.random.default_rng(1).uniform(-0.1, 0.1, 9), jnp.float32)
+    step = jax.jit(lambda s, x: actuate(dyn, s, x))
+    s = step(reset(dyn), b)
+    q = np.asarray(joint_positions(dyn, s))
+    assert np.abs(q - np.asarray(b)).max() < 1e-3  # settled within the default substeps
+    for _ in range(5):
+        s = step(s, jnp.zeros(9))
+    sk = actuate(kin, reset(kin), b)
+    np.testing.assert_allclose(np.asarray(observe(dyn, s)), np.asarray(observe(kin, sk)), atol=1e-4)
+
+
+def test_dynamic_settings_change_the_plant(c9):
+    grav = make_plant(c9, PlantConfig(mode="dynamic", gravity=True, kp=1e3, damping=5.0))
+    nominal = make_plant(c9, PlantConfig(mode="dynamic"))
+    assert float(grav.model.opt.gravity[2]) == pytest.approx(-9.81)
+    assert float(nominal.model.opt.gravity[2]) == 0.0
+    qg = joint_positions(grav, actuate(grav, reset(grav, jnp.full(9, 0.4)), jnp.zeros(9)))
+    assert np.abs(np.asarray(qg) - 0.4).max() > 1e-4  # a soft servo sags under gravity
+
+
+def test_pulse_mode_moves_joints():
+    robot = robots.make("planar2", actuator="motor", damping=0.05)
+    plant = make_plant(robot, PlantConfig(mode="pulse", substeps=10))
+    s = actuate(plant, reset(plant), jnp.array([0.5, 0.0]))
+    q = np.asarray(joint_positions(plant, s))
+    assert np.all(np.isfinite(q)) and abs(q[0]) > 1e-5
+
+
+@pytest.mark.parametrize("name", ["continuum9", "planar2", "arm3", "panda7", "snake"])
+def test_builtin_robot_smoke_vmap(name):
+    robot = robots.make(name)
+    plant = make_plant(robot)
+    m = robot.n_joints
+    q0 = jnp.broadcast_to(jnp.asarray(robot.home, jnp.float32), (8, m))
+
+    @jax.jit
+    def run(q0, b):
+        s = jax.vmap(lambda q: reset(plant, q))(q0)
+        s = jax.vmap(lambda st, x: actuate(plant, st, x))(s, b)
+        return jax.vmap(lambda st: observe(plant, st))(s)
+
+    out = np.asarray(run(q0, 0.05 * jnp.ones((8, m))))
+    assert out.shape == (8, robot.n_points, 8) and np.all(np.isfinite(out))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_enabled": 10}, "between 1 and 9"),
+        ({"n_enabled": 0}, "between 1 and 9"),
+        ({"mode": "pulse"}, "needs torque motors"),
+    ],
+)
+def test_bad_plant_settings(c9, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_plant(c9, PlantConfig(**kwargs))
+
+
+@pytest.mark.parametrize("kwargs, key", [({"mode": "magic"}, "plant.mode"), ({"substeps": 0}, "plant.substeps"),
+                                         ({"kp": -1.0}, "plant.kp"), ({"timestep": 0.0}, "plant.timestep")])
+def test_bad_plant_config_values(kwargs, key):
+    with pytest.raises(ValueError, match=key):
+        PlantConfig(**kwargs)
+
+
+def test_plant_is_fast_on_cpu(kin):
+    """The CPU flags are in place: a compiled kinematics call takes milliseconds, not seconds."""
+    if jax.default_backend() == "cpu":
+        assert "--xla_cpu_use_fusion_emitters=false" in os.environ.get("XLA_FLAGS", "")
+    f = jax.jit(jax.vmap(lambda q: poses_at(kin, q)))
+    q = jnp.zeros((64, 9))
+    jax.block_until_ready(f(q))
+    t0 = time.perf_counter()
+    for _ in range(10):
+        jax.block_until_ready(f(q + 0.01))
+    per_call = (time.perf_counter() - t0) / 10
+    assert per_call < 0.25, per_call  # without the flag: seconds per call (DESIGN.md section 6)
+
+
+def _flags_in_subprocess(env_extra):
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "KMFJAX_XLA_FLAGS")}
+    env.update(env_extra)
+    code = "import os, kmfjax; print(os.environ.get('XLA_FLAGS', ''))"
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_xla_flags_added_but_never_override_the_user():
+    assert _flags_in_subprocess({}) == (
+        "--xla_cpu_use_fusion_emitters=false --xla_cpu_enable_concurrency_optimized_scheduler=false"
+    )
+    mine = "--xla_cpu_use_fusion_emitters=true --xla_dump_to=/tmp/x"
+    got = _flags_in_subprocess({"XLA_FLAGS": mine})
+    assert got.startswith(mine) and "--xla_cpu_use_fusion_emitters=false" not in got
+    assert "--xla_cpu_enable_concurrency_optimized_scheduler=false" in got
+    assert _flags_in_subprocess({"KMFJAX_XLA_FLAGS": "0"}) == ""
