@@ -1,0 +1,132 @@
+"""The controller and the batched engine on continuum9 (kinematic plant), small sizes."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from kmfjax import robots
+from kmfjax.controller import DONE, KMFConfig
+from kmfjax.engine import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
+from kmfjax.plant import PlantConfig, make_plant
+from kmfjax.results import episodes_frame, steps_frame
+from kmfjax.targets import named_task, random_tasks, stack_tasks
+
+ARRANGEMENTS = {1: ["link9_end"], 2: ["link5_end", "link9_end"], 3: ["link3_end", "link6_end", "link9_end"]}
+CFG = KMFConfig()
+
+
+@pytest.fixture(scope="module")
+def three():
+    robot = robots.make("continuum9", sites=ARRANGEMENTS[3])
+    plant = make_plant(robot)
+    return robot, plant, oracle_assignment(robot, plant)
+
+
+def test_controller_never_sees_the_plant():
+    """Structural: the controller module does not import the plant, and step takes only poses."""
+    src = Path(__file__).resolve().parents[1] / "kmfjax" / "controller.py"
+    tree = ast.parse(src.read_text())
+    imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for a in node.names}
+    modules = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert "plant" not in modules and not any("plant" in (m or "") for m in modules)
+    assert not {"joint_positions", "Plant", "PlantState"} & imported
+    import inspect
+
+    from kmfjax import controller
+
+    assert list(inspect.signature(controller.step).parameters) == ["config", "state", "observation", "targets"]
+
+
+def test_table2_two_dof_succeeds_fast():
+    robot = robots.make("continuum9", sites=ARRANGEMENTS[1])
+    plant = make_plant(robot, PlantConfig(n_enabled=2))
+    tasks = stack_tasks(named_task(plant, "table2"), 16)
+    res = run_episodes(plant, tasks, CFG, jax.random.key(0), S=oracle_assignment(robot, plant), engine=EngineConfig(chunk_size=16))
+    ok = res["success"] & (res["steps"] <= 60)
+    assert ok.mean() >= 0.9, res["steps"]
+    assert np.all(res["final_dist"][res["success"]] < CFG.sigma)
+
+
+def test_three_point_random_targets_and_engine_properties(three):
+    robot, plant, S = three
+    tasks = random_tasks(plant, jax.random.key(11), 32, -0.6, 0.6)
+    key = jax.random.key(5)
+    fn = _compiled_chunk(CFG, True)
+    before = fn._cache_size()
+    res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True))
+    assert fn._cache_size() - before <= 1  # four chunks, one compilation
+    assert res["success"].mean() >= 0.8, res["success"].mean()
+    assert np.all(res["steps"] <= CFG.budget)
+    assert np.all(res["final_dist"][res["success"]] < CFG.sigma)
+    # A finished episode never changes afterwards.
+    tr = res["trace"]
+    for e in range(32):
+        done = np.flatnonzero(tr["phase"][e] == DONE)
+        if len(done):
+            first = done[0]
+            assert np.all(tr["phase"][e, first:] == DONE)
+            np.testing.assert_array_equal(tr["q"][e, first:], np.broadcast_to(tr["q"][e, first], tr["q"][e, first:].shape))
+            assert np.all(tr["b"][e, first:] == 0)
+    # Same key, same result, whatever the batch: episodes 8..15 run alone in one chunk.
+    sub = jax.tree_util.tree_map(lambda x: x[8:16], tasks)
+    again = run_episodes(plant, sub, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True), first_index=8)
+    for name in ("success", "steps", "explore_steps", "reason"):
+        np.testing.assert_array_equal(again[name], res[name][8:16])
+    np.testing.assert_allclose(again["final_dist"], res["final_dist"][8:16], atol=1e-6)
+    # Tables.
+    df = episodes_frame(res, {"experiment": "test", "robot": "continuum9"})
+    assert len(df) == 32 and df["success"].mean() == res["success"].mean()
+    assert set(df["failure_reason"].unique()) <= {"none", "budget", "numerical"}
+    steps = steps_frame(res, point_names=ARRANGEMENTS[3])
+    assert len(steps) == 32 * res["trace"]["dist"].shape[1] * 3
+
+
+def test_probe_discovery_finds_the_true_assignment():
+    """Discovery is per point, so one run with every site of the paper's arrangements covers them all."""
+    sites = sorted({s for a in ARRANGEMENTS.values() for s in a}, key=lambda s: int(s[4:-4]))
+    robot = robots.make("continuum9", sites=sites)
+    plant = make_plant(robot)
+    cfg = KMFConfig(discovery="probe", budget=1)
+    tasks = stack_tasks(named_task(plant, "table4_task1"), 2)
+    res = run_episodes(plant, tasks, cfg, jax.random.key(0), engine=EngineConfig(chunk_size=2))
+    S_true = oracle_assignment(robot, plant)
+    for S in res["S"]:
+        np.testing.assert_array_equal(S, S_true)
+    for arrangement in ARRANGEMENTS.values():
+        rows = [sites.index(s) for s in arrangement]
+        last = int(arrangement[-1][4:-4])
+        np.testing.assert_array_equal(S_true[rows[-1]], np.ones(9))  # the end effector is moved by all
+        for r, s in zip(rows, arrangement):
+            np.testing.assert_array_equal(S_true[r], (np.arange(1, 10) <= int(s[4:-4])).astype(float))
+        assert last == 9
+    assert np.all(res["discovery_steps"] == 2 * robot.n_joints)
+    assert np.all(res["steps"] <= 1)
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "controller.sigma"), ({"budget": 0}, "controller.budget"),
+     ({"k": 80, "capacity": 64}, "must not exceed controller.capacity"), ({"tau": -0.1}, "controller.tau"),
+     ({"combine": "median"}, "controller.combine"), ({"discovery": "guess"}, "controller.discovery")],
+)
+def test_bad_controller_config(kwargs, key):
+    with pytest.raises(ValueError, match=key):
+        KMFConfig(**kwargs)
+
+
+def test_engine_input_errors(three):
+    robot, plant, S = three
+    tasks = random_tasks(plant, jax.random.key(0), 32, -0.6, 0.6)
+    with pytest.raises(ValueError, match="needs S"):
+        run_episodes(plant, tasks, CFG, jax.random.key(0))
+    with pytest.raises(ValueError, match="chunk_size must be >= 1"):
+        EngineConfig(chunk_size=0)
+    bad = jax.tree_util.tree_map(lambda x: x[:, :2] if x.ndim == 3 else x, tasks)
+    with pytest.raises(ValueError, match="tasks must have targets"):
+        run_episodes(plant, bad, CFG, jax.random.key(0), S=S)
