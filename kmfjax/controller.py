@@ -74,15 +74,29 @@ class KMFConfig:
 
     ``sigma`` and ``budget`` are the success criterion and the step budget
     (the paper: 0.03 and 150); the rest are the open choices of DESIGN.md
-    section 3, with defaults chosen by measured sweeps (see the docs of
-    ``kmfjax.engine`` and the closing notes).
+    section 3, with defaults chosen by measured sweeps
+    (``experiments/sweep_defaults.py``: continuum9, 3 points at links 3, 6,
+    9, random targets with joints uniform in +-0.6 rad, kinematic plant).
+    Success within 150 steps, one setting changed at a time from the
+    defaults (256 targets unless noted):
+
+    - ``k`` (128 targets, tau 0.05): 8 -> 0.69, 10 -> 0.97, 12 -> 0.99,
+      16 -> 0.99 (and slower); the paper's k = 4 cannot span 9 actuators;
+    - ``combine`` (k 12, tau 0.05): fused 0.99-1.00, per_actuator 0.61,
+      mean (Eq. 26, H of ones) 0.13, end_effector 0.02;
+    - ``tau`` (k 12, step 0.08): 0.02 -> 0.992, 0.03 -> 1.000 (median 31
+      steps), 0.1 -> 0.88;
+    - ``step_size`` 0.05 / 0.12 and ``discrepancy`` 0.01 / 0.05 and
+      ``n_explore`` 4 / 12 (k 12, tau 0.05): all 0.96-1.00, with the
+      defaults 0.08, 0.02 and 6 giving the fewest steps among the settings
+      at >= 0.99.
     """
 
     k: int = 12
     sigma: float = 0.03
     budget: int = 150
     step_size: float = 0.08
-    tau: float = 0.05
+    tau: float = 0.03
     n_explore: int = 6
     discrepancy: float = 0.02
     capacity: int = 64
