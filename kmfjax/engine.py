@@ -32,7 +32,7 @@ from . import controller as ctl
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
 
-__all__ = ["EngineConfig", "run_episodes", "episode_fn", "oracle_assignment"]
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "oracle_assignment", "stack_plants"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,9 +115,33 @@ def episode_fn(config: ctl.KMFConfig, trace: bool):
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_chunk(config: ctl.KMFConfig, trace: bool):
+def _compiled_chunk(config: ctl.KMFConfig, trace: bool, plant_batched: bool = False):
     ep = episode_fn(config, trace)
-    return jax.jit(jax.vmap(ep, in_axes=(None, 0, 0, None)))
+    return jax.jit(jax.vmap(ep, in_axes=(0 if plant_batched else None, 0, 0, None)))
+
+
+def stack_plants(plants) -> Plant:
+    """One ``Plant`` whose arrays carry a leading episode axis: per-episode robot variants.
+
+    The plants must share structure (same robot topology, sites and mode),
+    e.g. the same DH table with different link lengths.
+    """
+    plants = list(plants)
+    if not plants:
+        raise ValueError("stack_plants needs at least one plant")
+    leaves0, treedef = jax.tree_util.tree_flatten(plants[0])
+    stacked = []
+    all_leaves = [jax.tree_util.tree_leaves(p) for p in plants]
+    if any(len(lv) != len(leaves0) for lv in all_leaves):
+        raise ValueError("stack_plants needs plants of the same structure (robot topology, sites, mode)")
+    for i, x0 in enumerate(leaves0):
+        xs = [lv[i] for lv in all_leaves]
+        if any(np.shape(x) != np.shape(x0) for x in xs):
+            raise ValueError("stack_plants needs plants of the same structure: array shapes differ")
+        stacked.append(jnp.stack(xs))
+    # MJX keeps a few collision-only bounds as static NumPy metadata (e.g. height-field
+    # radii); those are taken from the first plant.
+    return jax.tree_util.tree_unflatten(treedef, stacked)
 
 
 def run_episodes(
@@ -129,6 +153,7 @@ def run_episodes(
     engine: EngineConfig = EngineConfig(),
     first_index: int = 0,
     progress=None,
+    plant_batched: bool = False,
 ) -> dict[str, np.ndarray]:
     """Run ``len(tasks)`` episodes; returns NumPy arrays with a leading episode axis.
 
@@ -140,6 +165,8 @@ def run_episodes(
       S: ``(n, m)`` oracle assignment (``discovery="oracle"``).
       engine: chunk size and tracing.
       progress: optional callable ``(episodes_done, total)`` after each chunk.
+      plant_batched: ``plant`` carries one robot variant per episode
+        (``stack_plants``); its arrays have the leading axis ``B``.
 
     Returns:
       ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
@@ -163,7 +190,11 @@ def run_episodes(
     else:
         S = jnp.zeros((n, m), jnp.float32)
     chunk = min(int(engine.chunk_size), B)
-    fn = _compiled_chunk(config, bool(engine.trace))
+    if plant_batched:
+        sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
+        if sizes != {B}:
+            raise ValueError(f"a batched plant must have one variant per task ({B}), got leading sizes {sorted(sizes)}")
+    fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched))
     outs = []
     done = 0
     for start in range(0, B, chunk):
@@ -172,8 +203,9 @@ def run_episodes(
         idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
         sub = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[idx_clamped], tasks)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
+        pl = jax.tree_util.tree_map(lambda x: x[idx_clamped], plant) if plant_batched else plant
         t0 = time.perf_counter()
-        res = jax.device_get(fn(plant, sub, keys, S))
+        res = jax.device_get(fn(pl, sub, keys, S))
         wall = time.perf_counter() - t0
         keep = stop - start
         res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)

@@ -130,3 +130,35 @@ def test_engine_input_errors(three):
     bad = jax.tree_util.tree_map(lambda x: x[:, :2] if x.ndim == 3 else x, tasks)
     with pytest.raises(ValueError, match="tasks must have targets"):
         run_episodes(plant, bad, CFG, jax.random.key(0), S=S)
+
+
+def test_per_episode_robot_variants():
+    """A batch of robot variants (different link lengths) equals running each variant alone."""
+    from kmfjax.engine import stack_plants
+    from kmfjax.targets import joint_task
+
+    cfg = KMFConfig(budget=40)
+    variants, tasks = [], []
+    for scale in (1.0, 1.5):
+        spec = robots.builtin_spec("planar2")
+        spec["dh"] = [{**row, "a": row["a"] * scale} for row in spec["dh"]]
+        robot = robots.make(spec)
+        plant = make_plant(robot)
+        variants.append(plant)
+        tasks.append(joint_task(plant, [0.4, -0.3]))
+    S = oracle_assignment(robot, variants[0])
+    batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tasks)
+    both = run_episodes(stack_plants(variants), batch, cfg, jax.random.key(1), S=S, plant_batched=True)
+    # The targets differ because the links differ, and each episode is judged on its own robot.
+    assert not np.allclose(np.asarray(tasks[0].targets), np.asarray(tasks[1].targets))
+    assert both["success"].all()
+    alone = run_episodes(variants[1], jax.tree_util.tree_map(lambda x: x[1:], batch), cfg, jax.random.key(1), S=S,
+                         first_index=1)
+    for name in ("success", "steps", "explore_steps"):
+        np.testing.assert_array_equal(alone[name], both[name][1:])
+    # Batched and unbatched plants compile to different float32 programs: the closed loop
+    # amplifies rounding differences a little, so final distances agree only to ~1e-3.
+    np.testing.assert_allclose(alone["final_dist"], both["final_dist"][1:], atol=1e-3)
+    with pytest.raises(ValueError, match="one variant per task"):
+        run_episodes(stack_plants(variants), jax.tree_util.tree_map(lambda x: x[:1], batch), cfg, jax.random.key(1), S=S,
+                     plant_batched=True)
