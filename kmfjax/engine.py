@@ -52,22 +52,7 @@ def oracle_assignment(robot, plant: Plant) -> np.ndarray:
 
     This is what the paper did in simulation instead of the discovery phase.
     """
-    import mujoco
-
-    model = robot.model
-    data = mujoco.MjData(model)
-    ids = robot.site_ids
-    mujoco.mj_kinematics(model, data)
-    base = data.site_xpos[ids].copy(), data.site_xmat[ids].copy()
-    S = np.zeros((len(ids), robot.n_joints))
-    for j, adr in enumerate(robot.qpos_adr):
-        data.qpos[:] = model.qpos0
-        data.qpos[adr] += 0.1
-        mujoco.mj_kinematics(model, data)
-        moved = (np.abs(data.site_xpos[ids] - base[0]).max(axis=1) > 1e-9) | (
-            np.abs(data.site_xmat[ids] - base[1]).max(axis=1) > 1e-9
-        )
-        S[:, j] = moved
+    S = robot.assignment()
     return S * np.asarray(plant.enabled)[None, :]
 
 

@@ -64,6 +64,23 @@ class Robot:
             out.append((lo, hi) if lo < hi else (-np.inf, np.inf))
         return np.array(out, dtype=float)
 
+    def assignment(self) -> np.ndarray:
+        """``S (n, m)``: 1 where actuated joint ``j`` moves control point ``i`` (read from the model)."""
+        model = self.model
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        ids = self.site_ids
+        base = data.site_xpos[ids].copy(), data.site_xmat[ids].copy()
+        S = np.zeros((len(ids), len(self.joints)))
+        for j, adr in enumerate(self.qpos_adr):
+            data.qpos[:] = model.qpos0
+            data.qpos[adr] += 0.1
+            mujoco.mj_kinematics(model, data)
+            S[:, j] = (np.abs(data.site_xpos[ids] - base[0]).max(axis=1) > 1e-9) | (
+                np.abs(data.site_xmat[ids] - base[1]).max(axis=1) > 1e-9
+            )
+        return S
+
     def with_sites(self, sites: Sequence[str]) -> "Robot":
         """The same robot with another choice of control points (validated)."""
         return _validated(dataclasses.replace(self, sites=tuple(sites)))
@@ -100,18 +117,7 @@ def _validated(robot: Robot) -> Robot:
                 f"robot {robot.name!r} has no site named {s!r}; its sites are {sorted(known)}"
             )
     # Every control point must be moved by some actuated joint.
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    ids = robot.site_ids
-    base = data.site_xpos[ids].copy(), data.site_xmat[ids].copy()
-    moved = np.zeros(len(ids), dtype=bool)
-    for adr in robot.qpos_adr:
-        data.qpos[:] = model.qpos0
-        data.qpos[adr] += 0.1
-        mujoco.mj_kinematics(model, data)
-        moved |= (np.abs(data.site_xpos[ids] - base[0]).max(axis=1) > 1e-9) | (
-            np.abs(data.site_xmat[ids] - base[1]).max(axis=1) > 1e-9
-        )
+    moved = robot.assignment().any(axis=1)
     for s, ok in zip(robot.sites, moved):
         if not ok:
             raise ValueError(f"robot {robot.name!r}: no actuated joint moves control-point site {s!r}")
