@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controller as ctl
+from .dq import dq_dist
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
 
@@ -82,7 +83,9 @@ def episode_fn(config: ctl.KMFConfig, trace: bool):
             return (ps, cs_new), out
 
         (ps, cs), tr = jax.lax.scan(body, (ps, cs), None, length=n_iterations(config, m))
-        final = ctl.step(config, cs, observe(plant, ps), task.targets)[2]["dist"]
+        # The controller's own distance (dq_dist of every point to its target), without
+        # tracing a second controller step.
+        final = dq_dist(observe(plant, ps).astype(task.targets.dtype), task.targets)
         res = {
             "success": cs.success,
             "steps": cs.steps,
@@ -90,6 +93,7 @@ def episode_fn(config: ctl.KMFConfig, trace: bool):
             "discovery_steps": cs.discovery_steps,
             "reason": jnp.where(cs.phase == ctl.DONE, cs.reason, ctl.REASON_BUDGET),
             "final_dist": final,
+            "final_q": joint_positions(plant, ps),
             "S": cs.S,
         }
         if trace:
@@ -156,6 +160,7 @@ def run_episodes(
     Returns:
       ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
       ``reason (B,)`` (index into ``controller.REASONS``), ``final_dist (B, n)``,
+      ``final_q (B, m)`` (joint positions at the end, for plots only),
       ``S (B, n, m)``, ``wall_s (B,)`` (the chunk's wall time shared out), and
       with tracing ``trace`` arrays ``(B, T, ...)``.
     """
@@ -186,9 +191,11 @@ def run_episodes(
         stop = min(start + chunk, B)
         idx = np.arange(start, start + chunk)
         idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
-        sub = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[idx_clamped], tasks)
+        # Slices go through host memory: inputs that are all uncommitted arrays give one
+        # compiled function whether the tasks came from a jit (committed) or not.
+        sub = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], tasks)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
-        pl = jax.tree_util.tree_map(lambda x: x[idx_clamped], plant) if plant_batched else plant
+        pl = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], plant) if plant_batched else plant
         t0 = time.perf_counter()
         res = jax.device_get(fn(pl, sub, keys, S))
         wall = time.perf_counter() - t0

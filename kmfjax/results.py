@@ -1,15 +1,17 @@
-"""Results as pandas tables: one row per episode, and optional per-step traces."""
+"""Results as pandas tables: one row per episode, optional per-step traces, and loading runs."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import glob as _glob
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .controller import PHASES, REASONS
 
-__all__ = ["episodes_frame", "steps_frame"]
+__all__ = ["episodes_frame", "steps_frame", "load", "run_overrides"]
 
 
 def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = None, first_index: int = 0) -> pd.DataFrame:
@@ -17,7 +19,8 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
 
     Columns: ``episode``, ``success``, ``steps``, ``explore_steps``,
     ``discovery_steps``, ``failure_reason`` (``none``/``budget``/``numerical``),
-    ``final_dist_<i>`` per control point, ``final_dist_max``, ``wall_s``, plus
+    ``final_dist_<i>`` per control point, ``final_dist_max``, ``final_q<j>`` (joint
+    positions at the end, for plots), ``wall_s``, plus
     one constant column per ``meta`` item (experiment, robot, seed, ...).
     """
     B = len(results["success"])
@@ -35,6 +38,10 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     for i in range(fd.shape[1]):
         df[f"final_dist_{i}"] = fd[:, i]
     df["final_dist_max"] = fd.max(axis=1)
+    if "final_q" in results:
+        fq = np.asarray(results["final_q"])
+        for j in range(fq.shape[1]):
+            df[f"final_q{j}"] = fq[:, j]
     if "wall_s" in results:
         df["wall_s"] = np.asarray(results["wall_s"])
     for k, v in (meta or {}).items():
@@ -70,3 +77,66 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     for j in range(q.shape[-1]):
         df[f"q{j}"] = qrep[:, j]
     return df
+
+
+def run_overrides(run_dir) -> dict:
+    """The command-line overrides of a Hydra run or sweep job (``.hydra/overrides.yaml``), parsed.
+
+    Returns ``{key: value}`` (e.g. ``{"experiment": "robustness", "controller.k": 8}``);
+    ``hydra.*`` keys are left out; a run without a Hydra snapshot gives ``{}``.
+    """
+    path = Path(run_dir) / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return {}
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    lines = [str(x) for x in OmegaConf.to_container(OmegaConf.load(path))]
+    out = {}
+    for ov in OverridesParser.create().parse_overrides(lines):
+        key = ov.key_or_group
+        if key.startswith("hydra.") or key == "hydra" or ov.is_delete():
+            continue
+        val = ov.value()
+        out[key] = val if isinstance(val, (str, int, float, bool)) or val is None else str(val)
+    return out
+
+
+def _parquet_files(paths: Iterable, table: str) -> list[Path]:
+    files = []
+    for p in paths:
+        p = str(p)
+        matches = sorted(_glob.glob(p, recursive=True)) if any(ch in p for ch in "*?[") else [p]
+        for m in matches:
+            m = Path(m)
+            if m.is_dir():
+                files += sorted(m.rglob(f"{table}.parquet"))
+            elif m.is_file() and m.suffix == ".parquet":
+                files.append(m)
+    return sorted(set(files))
+
+
+def load(path_or_glob, table: str = "episodes") -> pd.DataFrame:
+    """One DataFrame of every run under ``path_or_glob`` (a run directory, a multirun directory, a glob or a list).
+
+    ``table`` is ``"episodes"`` (``episodes.parquet``) or ``"steps"``. Each
+    run's rows get ``run_dir`` and one column per command-line override of
+    that run (``.hydra/overrides.yaml``), such as ``controller.k``, unless
+    the table already has a column of that name (``seed``, ``sigma``, ...).
+    """
+    if table not in ("episodes", "steps"):
+        raise ValueError(f"table must be 'episodes' or 'steps', got {table!r}")
+    paths = [path_or_glob] if isinstance(path_or_glob, (str, Path)) else list(path_or_glob)
+    files = _parquet_files(paths, table)
+    if not files:
+        raise FileNotFoundError(f"no {table}.parquet under {[str(p) for p in paths]}")
+    frames = []
+    for f in files:
+        df = pd.read_parquet(f)
+        run_dir = f.parent
+        for k, v in run_overrides(run_dir).items():
+            if k not in df.columns:
+                df[k] = v
+        df["run_dir"] = str(run_dir)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)

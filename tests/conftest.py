@@ -7,7 +7,21 @@ user would get it.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import os
+import shutil
+import tempfile
+
+# A persistent XLA compilation cache for this session, shared with the
+# subprocesses the tests start (the CLI, notebook kernels): they compile the
+# same episode functions as the in-process runs. Fresh per session, so each
+# run of the suite still compiles everything once. An existing
+# JAX_COMPILATION_CACHE_DIR is respected.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="kmfjax-test-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 import jax
 import numpy as np
@@ -34,3 +48,60 @@ def tol(dtype):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261214)
+
+
+# Experiment runs shared by the experiment and notebook tests: the smoke size of
+# every experiment (same budget, chunk and tracing, so the episode function is
+# compiled once per number of control points).
+SMALL = ["episodes=2", "budget=30", "engine.chunk_size=2", "engine.trace=true", "progress=false"]
+SWEEP = ["arrangement=two,three", "task.q_range=0.3,0.6"]
+
+
+@pytest.fixture(scope="session")
+def runs_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("runs")
+
+
+@pytest.fixture(scope="session")
+def paper_runs(runs_root):
+    """``{experiment: (cfg, summary)}`` for table2, table4, robustness and smoke at the SMALL size."""
+    from kmfjax import experiment
+    from kmfjax.cli import compose
+
+    out = {}
+    for name in ("table2", "table4", "robustness", "smoke"):
+        cfg = compose([f"experiment={name}", *SMALL])
+        out[name] = (cfg, experiment.run(cfg, runs_root / name))
+    return out
+
+
+@pytest.fixture(scope="session")
+def sweep_run(runs_root, paper_runs):
+    """An in-process multirun (``kmfjax -m experiment=robustness *SWEEP``) into ``runs_root/sweep``."""
+    import sys
+
+    from kmfjax import cli
+
+    argv = sys.argv
+    sys.argv = ["kmfjax", "-m", "experiment=robustness", *SWEEP, *SMALL, f"hydra.sweep.dir={runs_root / 'sweep'}"]
+    try:
+        cli.main()
+    finally:
+        sys.argv = argv
+    return runs_root / "sweep"
+
+
+# pytest-xdist (`-n auto --dist loadgroup`, pyproject.toml): tests run on as many
+# workers as there are cores; a test module stays on one worker (its module
+# fixtures and the compiled functions they share are built once), except the
+# modules whose tests each compile their own configuration. The experiment and
+# notebook tests share the session's runs.
+_SPLIT_MODULES = {"test_engine"}
+_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        mod = item.module.__name__.rsplit(".", 1)[-1]
+        group = item.nodeid if mod in _SPLIT_MODULES else _GROUPS.get(mod, mod)
+        item.add_marker(pytest.mark.xdist_group(group))

@@ -1,0 +1,15 @@
+# The run config. Every key is declared in kmfjax/schema.py (RunSchema): a typo or
+# a wrong type fails at start-up with Hydra's message. Choose an experiment with
+# `experiment=table2|table4|robustness|smoke`; see conf/README.md.
+defaults:
+  - run_schema
+  - robot: continuum9
+  - plant: kinematic
+  - controller: kmf
+  - regression: default
+  - task: random
+  - arrangement: robot_sites
+  - _self_
+  - experiment: null
+  - override hydra/output: kmfjax
+  - override hydra/job_logging: kmfjax

@@ -1,0 +1,3 @@
+# Per-point regressions combined by Eq. 26 with the last row of H (all ones).
+name: kmf
+combine: mean

@@ -1,0 +1,3 @@
+# Per-point regressions; each actuator gets the mean proposal of the points it moves.
+name: kmf
+combine: per_actuator

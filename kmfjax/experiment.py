@@ -1,0 +1,319 @@
+"""One experiment run from a composed config: validate, run every cell, write the results.
+
+A run is a grid of **cells**: every control-point arrangement
+(``cfg.arrangements``, or the robot's own sites) x every enabled-joint count
+(``cfg.dofs``, or ``plant.n_enabled``) x every task (the random targets, or
+each of ``task.names``); each cell runs ``cfg.episodes`` episodes.
+
+Keys: with ``key = jax.random.key(cfg.seed)``, random target ``i`` comes from
+``fold_in(fold_in(key, 0), i)`` and the controller of episode ``i`` from
+``fold_in(fold_in(key, 1), i)``, in every cell: the arrangements and DOF
+settings of one run see the same target joint vectors and the same
+exploration noise (paired comparisons), and no result depends on the batch
+or chunk an episode ran in.
+
+Output (in ``out_dir``):
+
+- ``episodes.parquet``: one row per episode: ``EPISODE_COLUMNS``,
+  ``final_dist_<i>`` per control point, and ``final_q<j>`` / ``target_q<j>``
+  (the joint positions at the end and those that made the targets, for
+  plots; the controller never sees either);
+- ``steps.parquet`` when ``engine.trace`` is on: one row per (episode, step,
+  point): ``cell``, ``episode``, ``step``, ``point``, ``distance``,
+  ``phase``, ``q0..q{m-1}``;
+- ``summary.json``: the whole run and every cell (success rate with a Wilson
+  95% interval, step quantiles, failure reasons, throughput) and, where
+  ``cfg.paper`` is set, the comparison with the paper;
+- ``config.yaml``: the resolved config (Hydra also keeps its own snapshot in
+  ``.hydra/``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+
+from . import robots
+from .controller import KMFConfig
+from .engine import EngineConfig, oracle_assignment, run_episodes
+from .paper import cell_stats, format_table, paper_table
+from .plant import PlantConfig, make_plant
+from .regression import RegressionConfig
+from .results import episodes_frame, steps_frame
+from .schema import PAPER_RESULTS, ConfigError
+from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
+
+__all__ = ["Cell", "Plan", "plan", "run", "EPISODE_COLUMNS", "CONTROLLERS"]
+
+log = logging.getLogger("kmfjax")
+
+CONTROLLERS = ("kmf",)
+EPISODE_COLUMNS = (
+    "experiment", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
+    "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
+    "final_dist_max", "wall_s", "sigma", "budget",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One setting of a run: ``arrangement`` name, control-point ``sites``, ``dof`` joints enabled, ``task``."""
+
+    index: int
+    arrangement: str
+    sites: tuple[str, ...]
+    dof: int
+    task: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated run: controller settings, plant settings, the robots per arrangement and the cells."""
+
+    controller: KMFConfig
+    plant: PlantConfig
+    robots: dict
+    cells: tuple[Cell, ...]
+    engine: EngineConfig
+
+
+def _fail(key: str, msg: str):
+    raise ConfigError(f"{key}: {msg}")
+
+
+def _wrap(key: str, fn, *args, **kwargs):
+    """Call ``fn``; a ``ValueError`` becomes a ``ConfigError`` that starts with ``key``."""
+    try:
+        return fn(*args, **kwargs)
+    except ConfigError:
+        raise
+    except ValueError as e:
+        msg = str(e)
+        raise ConfigError(msg if msg.startswith(key) else f"{key}: {msg}") from None
+
+
+_ROBOTS: dict = {}
+
+
+def _robot(spec: dict, sites: list):
+    """``robots.make(spec, sites)``, memoised: runs of one process share the robot and so the compiled episodes.
+
+    (The MJX model's static metadata is compared by identity when JAX looks up
+    a compiled function, so a new ``Robot`` per run would compile again.)
+    """
+    key = (json.dumps(spec, sort_keys=True, default=str), tuple(sites))
+    if key not in _ROBOTS:
+        _ROBOTS[key] = robots.make(spec, sites=list(sites))
+    return _ROBOTS[key]
+
+
+def _container(node):
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+
+
+def plan(cfg) -> Plan:
+    """Validate ``cfg`` (a composed ``RunSchema``) and build everything but the compiled code.
+
+    Raises ``ConfigError`` naming the offending key.
+    """
+    if int(cfg.episodes) < 1:
+        _fail("episodes", f"must be >= 1, got {cfg.episodes}")
+    if not float(cfg.sigma) > 0:
+        _fail("sigma", f"(success threshold) must be > 0, got {cfg.sigma}")
+    if int(cfg.budget) < 1:
+        _fail("budget", f"(step budget) must be >= 1, got {cfg.budget}")
+    if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
+        _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
+    c = _container(cfg.controller)
+    name = c.pop("name")
+    if name not in CONTROLLERS:
+        _fail("controller.name", f"unknown controller {name!r}; available: {list(CONTROLLERS)}")
+    if c.get("h_weights") is not None:
+        c["h_weights"] = tuple(float(x) for x in c["h_weights"])
+    reg = _wrap("regression", RegressionConfig, **_container(cfg.regression))
+    kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), regression=reg, **c)
+    engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace))
+    plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
+
+    spec = {k: v for k, v in _container(cfg.robot).items() if v is not None}
+    arrangements = _container(cfg.arrangements) or {"robot": list(spec.get("sites") or ["end"])}
+    robots_by = {}
+    for arr, sites in arrangements.items():
+        if not sites:
+            _fail(f"arrangements.{arr}", "needs at least one control-point site")
+        robots_by[arr] = _wrap(f"arrangements.{arr}" if cfg.arrangements else "robot.sites",
+                               _robot, spec, list(sites))
+    m = next(iter(robots_by.values())).n_joints
+    dofs = list(cfg.dofs) or [m if plant_cfg.n_enabled is None else int(plant_cfg.n_enabled)]
+    key_dof = "dofs" if cfg.dofs else "plant.n_enabled"
+    for d in dofs:
+        if not 1 <= int(d) <= m:
+            _fail(key_dof, f"enabled-joint count must be between 1 and {m} (robot {spec.get('name')!r} has {m} joints), got {d}")
+
+    t = cfg.task
+    if t.kind == "random":
+        if not float(t.q_range) >= 0:
+            _fail("task.q_range", f"must be >= 0, got {t.q_range}")
+        if int(t.candidates) < 1:
+            _fail("task.candidates", f"must be >= 1, got {t.candidates}")
+        tasks = ["random"]
+    elif t.kind == "named":
+        tasks = list(t.names)
+        if not tasks:
+            _fail("task.names", "a named task needs at least one name")
+        for nm in tasks:
+            if nm not in TASK_JOINTS:
+                _fail("task.names", f"unknown task {nm!r}; built-in tasks are {sorted(TASK_JOINTS)}")
+            if len(TASK_JOINTS[nm]) != m:
+                _fail("task.names", f"task {nm!r} is defined for a {len(TASK_JOINTS[nm])}-joint robot; "
+                      f"robot {spec.get('name')!r} has {m}")
+    else:
+        _fail("task.kind", f"must be 'random' or 'named', got {t.kind!r}")
+
+    cells = []
+    for arr, robot in robots_by.items():
+        for d in dofs:
+            for task in tasks:
+                cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), task))
+    return Plan(kmf, plant_cfg, robots_by, tuple(cells), engine)
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="ep", desc="episodes", disable=not enabled, dynamic_ncols=True, mininterval=1.0)
+
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
+    robot = p.robots[cell.arrangement]
+    plant = _wrap("plant", make_plant, robot, dataclasses.replace(p.plant, n_enabled=cell.dof))
+    E = int(cfg.episodes)
+    home = np.asarray(robot.home, np.float32)
+    if cell.task == "random":
+        q = float(cfg.task.q_range)
+        tasks = random_tasks(plant, jax.random.fold_in(key, 0), E, home - q, home + q, start_q=home,
+                             min_dist=float(cfg.task.min_dist), candidates=int(cfg.task.candidates))
+        target_id = np.arange(E)
+    else:
+        tasks = stack_tasks(named_task(plant, cell.task, start_q=home), E)
+        target_id = np.zeros(E, int)
+    last = [0]
+
+    def progress(done, total):
+        bar.update(done - last[0])
+        last[0] = done
+
+    t0 = time.perf_counter()
+    res = run_episodes(plant, tasks, p.controller, jax.random.fold_in(key, 1), S=oracle_assignment(robot, plant),
+                       engine=p.engine, progress=progress)
+    wall = time.perf_counter() - t0
+    meta = {"experiment": str(cfg.experiment), "robot": robot.name, "controller": str(cfg.controller.name),
+            "seed": int(cfg.seed), "cell": cell.index, "arrangement": cell.arrangement,
+            "points": ",".join(cell.sites), "n_points": len(cell.sites), "dof": cell.dof, "task": cell.task,
+            "sigma": float(cfg.sigma), "budget": int(cfg.budget)}
+    ep = episodes_frame(res, meta)
+    ep["target_id"] = target_id
+    tq = np.asarray(tasks.target_q)
+    for j in range(tq.shape[1]):
+        ep[f"target_q{j}"] = tq[:, j]
+    steps = None
+    if p.engine.trace:
+        steps = steps_frame(res, point_names=list(cell.sites))
+        steps.insert(0, "cell", cell.index)
+    return ep, steps, wall
+
+
+def _summary(cfg, ep: pd.DataFrame, cells_wall: list[float], p: Plan) -> dict:
+    total = cell_stats(ep)
+    wall = float(sum(cells_wall))
+    cells = []
+    for cell, w in zip(p.cells, cells_wall):
+        g = ep[ep["cell"] == cell.index]
+        cells.append({"cell": cell.index, "arrangement": cell.arrangement, "points": list(cell.sites),
+                      "dof": cell.dof, "task": cell.task, "wall_s": w, **cell_stats(g)})
+    out = {
+        "experiment": str(cfg.experiment),
+        "robot": str(ep["robot"].iloc[0]),
+        "controller": str(cfg.controller.name),
+        "seed": int(cfg.seed),
+        "sigma": float(cfg.sigma),
+        "budget": int(cfg.budget),
+        **total,
+        "failure_reasons": {str(k): int(v) for k, v in ep["failure_reason"].value_counts().items() if v and k != "none"},
+        "final_dist_max_median": float(ep["final_dist_max"].median()),
+        "wall_s": wall,
+        "episodes_per_s": len(ep) / wall if wall > 0 else float("nan"),
+        "controller_steps_per_s": float(ep["steps"].sum()) / wall if wall > 0 else float("nan"),
+        "backend": jax.default_backend(),
+        "devices": jax.device_count(),
+        "cells": cells,
+    }
+    return out
+
+
+def _paragraph(s: dict) -> str:
+    return (f"{s['experiment']}: {s['robot']}, controller {s['controller']}, {len(s['cells'])} cell(s), "
+            f"{s['episodes']} episodes: success {s['successes']}/{s['episodes']} = {s['success_rate']:.3f} "
+            f"[Wilson 95% {s['ci_low']:.3f}, {s['ci_high']:.3f}] within {s['budget']} steps at sigma {s['sigma']}; "
+            f"steps median {s['steps_median']:.0f} (q25 {s['steps_q25']:.0f}, q75 {s['steps_q75']:.0f}, failures "
+            f"counted at the budget); failures by reason {s['failure_reasons'] or {}}; "
+            f"{s['wall_s']:.1f} s including compilation on {s['backend']} = {s['episodes_per_s']:.1f} episodes/s, "
+            f"{s['controller_steps_per_s']:.0f} controller steps/s.")
+
+
+def run(cfg, out_dir) -> dict:
+    """Run the experiment ``cfg`` (a composed config) and write its results into ``out_dir``.
+
+    Returns the summary (also written to ``summary.json``). Validation
+    happens before anything is compiled or written.
+    """
+    p = plan(cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    key = jax.random.key(int(cfg.seed))
+    log.info("%s: %d cell(s) x %d episodes, controller %s, robot %s, plant %s, on %s -> %s", cfg.experiment,
+             len(p.cells), cfg.episodes, cfg.controller.name, cfg.robot.name, p.plant.mode, jax.default_backend(), out)
+    eps, steps, walls = [], [], []
+    with _progress_bar(len(p.cells) * int(cfg.episodes), bool(cfg.progress)) as bar:
+        for cell in p.cells:
+            bar.set_postfix_str(f"{cell.arrangement} dof={cell.dof} {cell.task}", refresh=False)
+            ep, st, wall = _run_cell(cfg, p, cell, key, bar)
+            eps.append(ep)
+            walls.append(wall)
+            if st is not None:
+                steps.append(st)
+            log.debug("cell %d (%s, dof %d, %s): success %.3f in %.1f s", cell.index, cell.arrangement, cell.dof,
+                      cell.task, ep["success"].mean(), wall)
+    ep = pd.concat(eps, ignore_index=True)
+    front = [c for c in EPISODE_COLUMNS if c in ep.columns]
+    ep = ep[front + [c for c in ep.columns if c not in front]]
+    _atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
+    if steps:
+        st = pd.concat(steps, ignore_index=True)
+        _atomic_write(out / "steps.parquet", lambda f: st.to_parquet(f, index=False))
+    summary = _summary(cfg, ep, walls, p)
+    if cfg.paper is not None:
+        table = paper_table(cfg.paper, ep)
+        summary["paper_comparison"] = json.loads(table.to_json(orient="records"))
+        log.info("%s beside the paper (steps: median over episodes, failures at the budget):\n%s", cfg.paper,
+                 format_table(table))
+    _atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
+    log.info("%s", _paragraph(summary))
+    return summary
+

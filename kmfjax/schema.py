@@ -1,0 +1,171 @@
+"""Structured-config schemas of a run (Hydra ConfigStore), and their validation.
+
+``conf/config.yaml`` starts from ``run_schema`` (``RunSchema``), so a key
+that is not declared here or a value of the wrong type fails when Hydra
+composes the config, with Hydra's own message. Values that have the right
+type but are wrong for the controller, the robot or the plant (``k < 1``,
+``sigma <= 0``, an unknown control-point site, ...) fail in ``validate``
+before any compilation, with a ``ConfigError`` that names the key.
+
+Layout of a composed config (``cfg``)::
+
+    experiment: str          name written into every result row
+    episodes: int            episodes per cell (a cell = arrangement x DOF x task)
+    seed: int                the run's seed: targets and exploration keys
+    sigma: float             success threshold (dq_dist), every controller
+    budget: int              step budget, every controller
+    dofs: [int]              enabled-joint counts, one cell each ([] = plant.n_enabled)
+    arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
+    robot: RobotSchema       a robot spec (kmfjax.robots.make)
+    plant: PlantSchema       kmfjax.plant.PlantConfig
+    controller: ControllerSchema   kmfjax.controller.KMFConfig (less sigma, budget)
+    regression: RegressionSchema   kmfjax.regression.RegressionConfig
+    task: TaskSchema         random targets or named tasks
+    engine: EngineSchema     chunk size, traces
+    paper: str | None        which paper result to print ours beside
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import field
+from typing import Any, Dict, List, Optional
+
+from .controller import KMFConfig
+from .plant import PlantConfig
+from .regression import RegressionConfig
+
+__all__ = [
+    "ConfigError",
+    "RobotSchema",
+    "PlantSchema",
+    "ControllerSchema",
+    "RegressionSchema",
+    "TaskSchema",
+    "EngineSchema",
+    "RunSchema",
+    "register",
+    "PAPER_RESULTS",
+]
+
+PAPER_RESULTS = ("table2", "table4", "robustness")
+
+
+class ConfigError(ValueError):
+    """A configuration value that is wrong for kmfjax; the message starts with the key."""
+
+
+@dataclasses.dataclass
+class RobotSchema:
+    """A robot spec (see ``kmfjax.robots.registry``): one of ``dh``, ``snake`` or ``mjcf``."""
+
+    name: str = "continuum9"
+    convention: Optional[str] = None
+    dh: Optional[List[Any]] = None
+    snake: Optional[Dict[str, Any]] = None
+    mjcf: Optional[str] = None
+    sites: List[str] = field(default_factory=lambda: ["end"])
+    tool: Optional[Dict[str, Any]] = None
+    home: Optional[List[float]] = None
+    gravity: Optional[bool] = None
+    contacts: Optional[bool] = None
+    actuator: Optional[str] = None
+    kp: Optional[float] = None
+    damping: Optional[float] = None
+    armature: Optional[float] = None
+    frictionloss: Optional[float] = None
+    timestep: Optional[float] = None
+    limited: Optional[bool] = None
+    link_radius: Optional[float] = None
+    link_mass: Optional[float] = None
+
+
+def _omegaconf_type(tp):
+    """A type OmegaConf accepts for ``tp`` (``Literal`` -> ``str``, ``X | None`` -> ``Optional[X]``, tuples -> lists)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Literal:
+        return type(args[0])
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        return Optional[_omegaconf_type(inner[0])] if len(inner) == 1 else Any
+    if origin in (tuple, list):
+        return List[_omegaconf_type(args[0]) if args else Any]
+    return tp
+
+
+def _schema_of(cls, name: str, drop=(), extra=()):
+    """A structured-config dataclass with ``cls``'s fields, types and defaults (one source of truth)."""
+    hints = typing.get_type_hints(cls)
+    defaults = cls()
+    fields = list(extra)
+    for f in dataclasses.fields(cls):
+        if f.name in drop:
+            continue
+        value = getattr(defaults, f.name)
+        value = list(value) if isinstance(value, tuple) else value
+        fields.append((f.name, _omegaconf_type(hints[f.name]), field(default=value)))
+    return dataclasses.make_dataclass(name, fields)
+
+
+#: ``kmfjax.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
+PlantSchema = _schema_of(PlantConfig, "PlantSchema")
+#: The KMF controller (``KMFConfig``) plus its ``name``; ``sigma`` and ``budget`` are top-level keys.
+ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "regression"),
+                              extra=[("name", str, field(default="kmf"))])
+#: ``kmfjax.regression.RegressionConfig``.
+RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
+
+
+@dataclasses.dataclass
+class TaskSchema:
+    """Targets: ``kind="random"`` (joints uniform in ``+-q_range``) or ``"named"`` (``names``)."""
+
+    kind: str = "random"
+    names: List[str] = field(default_factory=list)
+    q_range: float = 0.6
+    min_dist: float = 0.0
+    candidates: int = 16
+
+
+@dataclasses.dataclass
+class EngineSchema:
+    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``."""
+
+    chunk_size: int = 256
+    trace: bool = False
+
+
+@dataclasses.dataclass
+class RunSchema:
+    experiment: str = "custom"
+    episodes: int = 100
+    seed: int = 0
+    sigma: float = 0.03
+    budget: int = 150
+    dofs: List[int] = field(default_factory=list)
+    arrangements: Dict[str, List[str]] = field(default_factory=dict)
+    progress: bool = True
+    paper: Optional[str] = None
+    robot: RobotSchema = field(default_factory=RobotSchema)
+    plant: PlantSchema = field(default_factory=PlantSchema)
+    controller: ControllerSchema = field(default_factory=ControllerSchema)
+    regression: RegressionSchema = field(default_factory=RegressionSchema)
+    task: TaskSchema = field(default_factory=TaskSchema)
+    engine: EngineSchema = field(default_factory=EngineSchema)
+
+
+_registered = False
+
+
+def register() -> None:
+    """Store ``RunSchema`` as ``run_schema`` in Hydra's ConfigStore (idempotent)."""
+    global _registered
+    if _registered:
+        return
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="run_schema", node=RunSchema)
+    _registered = True

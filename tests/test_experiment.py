@@ -1,0 +1,184 @@
+"""The experiment layer: composed configs, the runner's tables, multiruns and config errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import SMALL, SWEEP
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
+from kmfjax import experiment, results
+from kmfjax.cli import compose
+from kmfjax.paper import cell_stats
+from kmfjax.robots.registry import conf_dir
+from kmfjax.schema import ConfigError
+from kmfjax.stats import wilson_interval
+
+EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml"))
+
+
+def test_every_experiment_file_is_exercised():
+    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke"}
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_tables_and_summary_agree(name, paper_runs, runs_root):
+    cfg, summary = paper_runs[name]
+    out = runs_root / name
+    ep = pd.read_parquet(out / "episodes.parquet")
+    n_cells = len(summary["cells"])
+    assert len(ep) == n_cells * 2
+    for col in experiment.EPISODE_COLUMNS:
+        assert col in ep.columns, col
+    m = 9
+    assert [f"final_q{j}" for j in range(m)] == [c for c in ep.columns if c.startswith("final_q")]
+    assert [f"target_q{j}" for j in range(m)] == [c for c in ep.columns if c.startswith("target_q")]
+    assert ep["success"].dtype == bool and ep["steps"].dtype.kind == "i"
+    assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "numerical"}
+    assert (ep["experiment"] == name).all() and (ep["robot"] == "continuum9").all()
+    # Successes are within sigma at the end and took at most the budget.
+    ok = ep["success"]
+    assert (ep.loc[ok, "final_dist_max"] < cfg.sigma).all()
+    assert (ep["steps"] <= cfg.budget).all()
+    assert (ep.loc[~ok, "failure_reason"].astype(str) != "none").all()
+
+    # summary.json agrees with the table.
+    s = json.loads((out / "summary.json").read_text())
+    assert s == json.loads(json.dumps(summary))
+    assert s["episodes"] == len(ep) and s["successes"] == int(ep["success"].sum())
+    assert s["success_rate"] == pytest.approx(ep["success"].mean())
+    lo, hi = wilson_interval(int(ep["success"].sum()), len(ep))
+    assert (s["ci_low"], s["ci_high"]) == pytest.approx((lo, hi))
+    censored = np.where(ep["success"], ep["steps"], cfg.budget)
+    assert s["steps_median"] == pytest.approx(np.median(censored))
+    for c in s["cells"]:
+        g = ep[ep["cell"] == c["cell"]]
+        assert c["successes"] == int(g["success"].sum()) and c["episodes"] == len(g) == 2
+        assert set(g["dof"]) == {c["dof"]} and set(g["task"]) == {c["task"]}
+    assert s["episodes_per_s"] > 0 and s["wall_s"] > 0
+    assert (out / "config.yaml").is_file()
+
+    # steps.parquet (traces on): one row per episode, step and point.
+    st = pd.read_parquet(out / "steps.parquet")
+    assert list(st.columns[:6]) == ["cell", "episode", "step", "point", "distance", "phase"]
+    assert [f"q{j}" for j in range(m)] == list(st.columns[6:])
+    expect = sum(2 * (cfg.budget + 1) * len(c["points"]) for c in s["cells"])
+    assert len(st) == expect
+    # The last traced distance of an episode is its final distance.
+    last = st[st["step"] == cfg.budget].groupby(["cell", "episode"])["distance"].max()
+    final = ep.set_index(["cell", "episode"])["final_dist_max"]
+    np.testing.assert_allclose(last.sort_index().to_numpy(), final.sort_index().to_numpy(), atol=1e-6)
+
+
+def test_experiment_cells(paper_runs):
+    cells = {k: pd.DataFrame(v[1]["cells"]) for k, v in paper_runs.items()}
+    assert sorted(cells["table2"]["dof"]) == list(range(2, 10))
+    assert set(cells["table2"]["arrangement"]) == {"end_effector"}
+    t4 = cells["table4"]
+    assert len(t4) == 9 and sorted(t4["points"].map(len).unique()) == [1, 2, 3]
+    assert set(t4["task"]) == {"table4_task1", "table4_task2", "table4_task3"}
+    assert list(cells["robustness"]["points"][0]) == ["link3_end", "link6_end", "link9_end"]
+    # Full-size settings come from the experiment files (the tests shrink them).
+    assert compose(["experiment=table2"]).episodes == 32
+    assert compose(["experiment=table4"]).budget == 300
+    assert compose(["experiment=robustness"]).episodes == 1000
+    # Paper comparisons: one row per DOF, per (task, points), and paper + ours.
+    assert len(paper_runs["table2"][1]["paper_comparison"]) == 8
+    assert len(paper_runs["table4"][1]["paper_comparison"]) == 9
+    rows = paper_runs["robustness"][1]["paper_comparison"]
+    assert rows[0]["source"] == "paper" and rows[0]["success"] == pytest.approx(0.82)
+    assert "paper_comparison" not in paper_runs["smoke"][1]
+
+
+def test_random_targets_are_paired_across_runs(runs_root, paper_runs):
+    """Same seed -> same random targets, whatever the experiment (targets use their own key)."""
+    a = pd.read_parquet(runs_root / "robustness" / "episodes.parquet")
+    b = pd.read_parquet(runs_root / "smoke" / "episodes.parquet")
+    cols = [f"target_q{j}" for j in range(9)]
+    np.testing.assert_array_equal(a[cols].to_numpy(), b[cols].to_numpy())
+    assert np.abs(a[cols].to_numpy()).max() <= 0.6 + 1e-6
+
+
+def test_multirun_load_has_the_swept_parameters(sweep_run):
+    df = results.load(sweep_run)
+    assert df["run_dir"].nunique() == 4
+    assert set(df["task.q_range"]) == {0.3, 0.6}
+    assert set(df["arrangement"]) == {"two", "three"}
+    assert set(df["n_points"]) == {2, 3}
+    assert (df.groupby("run_dir").size() == 2).all()
+    # Each job's rows carry that job's own overrides.
+    for _, g in df.groupby("run_dir"):
+        ov = results.run_overrides(g["run_dir"].iloc[0])
+        assert set(g["task.q_range"]) == {ov["task.q_range"]}
+        assert set(g["n_points"]) == {2 if ov["arrangement"] == "two" else 3}
+    # A glob over job folders gives the same table; the steps traces load too.
+    assert len(results.load(str(sweep_run / "*"))) == len(df)
+    assert len(results.load(sweep_run, table="steps")) > 0
+    with pytest.raises(FileNotFoundError, match="no episodes.parquet"):
+        results.load(sweep_run / "nothing-here")
+
+
+def test_cli_console_script_respects_run_dir(tmp_path, runs_root, paper_runs):
+    exe = Path(sys.executable).with_name("kmfjax")
+    assert exe.is_file(), "the kmfjax console script is not installed"
+    out = tmp_path / "run"
+    proc = subprocess.run([str(exe), "experiment=smoke", *SMALL, f"hydra.run.dir={out}"], capture_output=True,
+                          text=True, timeout=900, env=os.environ.copy())
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "smoke: continuum9, controller kmf" in proc.stdout  # the end-of-run paragraph
+    for f in ("episodes.parquet", "summary.json", "steps.parquet", ".hydra/config.yaml", "kmfjax.log"):
+        assert (out / f).is_file(), f
+    # Same config and seed as the in-process smoke run: the same episodes.
+    a = pd.read_parquet(out / "episodes.parquet")
+    b = pd.read_parquet(runs_root / "smoke" / "episodes.parquet")
+    cols = ["success", "steps", "explore_steps", "final_dist_max", *[f"target_q{j}" for j in range(9)]]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["successes"] == int(a["success"].sum())
+
+
+BAD = [
+    (["controller.k=0"], "controller.k"),
+    (["controller.k=100"], "controller.k"),  # more than the memory capacity (64)
+    (["sigma=0"], "sigma"),
+    (["sigma=-0.1"], "sigma"),
+    (["budget=0"], "budget"),
+    (["episodes=0"], "episodes"),
+    (["engine.chunk_size=0"], "engine.chunk_size"),
+    (["robot.sites=[link99_end]"], "robot.sites"),
+    (["experiment=robustness", "arrangements.three=[link3_end,nowhere]"], "arrangements.three"),
+    (["plant.n_enabled=12"], "plant.n_enabled"),
+    (["experiment=table2", "dofs=[2,10]"], "dofs"),
+    (["robot=planar2", "task=table2"], "task.names"),
+    (["task.kind=magic"], "task.kind"),
+    (["controller.name=nope"], "controller.name"),
+    (["controller.tau=-1"], "controller.tau"),
+    (["plant.mode=warp"], "plant.mode"),
+    (["regression.optimizer=lbfgs"], "regression.optimizer"),
+    (["paper=table9"], "paper"),
+]
+
+
+@pytest.mark.parametrize("overrides,key", BAD, ids=[" ".join(b[0]) for b in BAD])
+def test_bad_values_name_the_key(overrides, key, tmp_path):
+    cfg = compose(overrides)
+    with pytest.raises(ConfigError) as e:
+        experiment.run(cfg, tmp_path / "out")
+    assert str(e.value).startswith(key), str(e.value)
+    assert not (tmp_path / "out").exists()  # nothing written, nothing compiled
+
+
+@pytest.mark.parametrize("override,key", [("controller.kk=3", "kk"), ("controller.k=abc", "controller.k"),
+                                          ("sigma=small", "sigma"), ("episodes=[1]", "episodes")])
+def test_typos_and_types_fail_in_hydra(override, key):
+    with pytest.raises((HydraException, OmegaConfBaseException)) as e:
+        compose([override])
+    assert key in str(e.value)
