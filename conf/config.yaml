@@ -9,6 +9,7 @@ defaults:
   - regression: default
   - task: random
   - arrangement: robot_sites
+  - scenario: nominal
   - _self_
   - experiment: null
   - override hydra/output: kmfjax

@@ -22,18 +22,19 @@ from .robots.registry import conf_dir
 __all__ = ["app", "main", "compose", "ensure_run"]
 
 
-def compose(overrides=()) -> DictConfig:
+def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
     """The composed run config for command-line style ``overrides`` (for Python and Jupyter).
 
     ``compose(["experiment=table2", "episodes=4"])`` is what ``kmfjax
-    experiment=table2 episodes=4`` would run (without Hydra's run directory).
+    experiment=table2 episodes=4`` would run (without Hydra's run directory;
+    ``return_hydra=True`` adds the ``hydra`` node, e.g. a sweep's parameters).
     """
     from hydra import compose as _compose
     from hydra import initialize_config_dir
 
     schema.register()
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        return _compose(config_name="config", overrides=list(overrides))
+        return _compose(config_name="config", overrides=list(overrides), return_hydra_config=return_hydra)
 
 
 def ensure_run(run_dir, overrides=(), multirun: bool = False) -> Path:

@@ -64,8 +64,10 @@ __all__ = ["KMFConfig", "ControllerState", "init", "step", "PHASES", "DISCOVERY"
 DISCOVERY, EXPLORE, EXPLOIT, DONE = 0, 1, 2, 3
 PHASES = ("discovery", "exploration", "exploitation", "done")
 # Failure reasons (0 = none).
-REASON_NONE, REASON_BUDGET, REASON_NUMERICAL = 0, 1, 2
-REASONS = ("none", "budget", "numerical")
+# "tracker": the controller stopped on "reached" by its (noisy) observations, but the
+# true distance exceeds sigma (set by the engine).
+REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER = 0, 1, 2, 3
+REASONS = ("none", "budget", "numerical", "tracker")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,7 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controller as ctl
-from .dq import dq_dist
+from . import baselines
+from .dq import dq_dist, dq_from_pose, dq_translation, qexp, qmul
+from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
 
@@ -38,14 +40,33 @@ __all__ = ["EngineConfig", "run_episodes", "episode_fn", "oracle_assignment", "s
 
 @dataclasses.dataclass(frozen=True)
 class EngineConfig:
-    """``chunk_size``: episodes per compiled call; ``trace``: keep per-step arrays."""
+    """How episodes are run.
+
+    ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
+    arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
+    the Gaussian tracker noise added to every observed control-point position
+    (per axis) and orientation (a random rotation vector per point), drawn
+    from the episode's own key. ``change_step > 0``: at that step the robot
+    becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
+    that the controller is not told about; ``reset_memory`` empties the KMF
+    controller's memory at the change (default: it keeps it).
+    """
 
     chunk_size: int = 256
     trace: bool = False
+    noise_pos: float = 0.0
+    noise_rot: float = 0.0
+    change_step: int = 0
+    reset_memory: bool = False
 
     def __post_init__(self):
         if int(self.chunk_size) < 1:
             raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
+        if int(self.change_step) < 0:
+            raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
+        for k in ("noise_pos", "noise_rot"):
+            if not getattr(self, k) >= 0:
+                raise ValueError(f"engine.{k} must be >= 0, got {getattr(self, k)}")
 
 
 def oracle_assignment(robot, plant: Plant) -> np.ndarray:
@@ -57,45 +78,122 @@ def oracle_assignment(robot, plant: Plant) -> np.ndarray:
     return S * np.asarray(plant.enabled)[None, :]
 
 
-def n_iterations(config: ctl.KMFConfig, m: int) -> int:
-    """Scan length: the budget, the discovery probes (2 per actuator) and a final judgement."""
-    return int(config.budget) + (2 * m if config.discovery == "probe" else 0) + 1
+def _is_kmf(config) -> bool:
+    return isinstance(config, ctl.KMFConfig)
 
 
-def episode_fn(config: ctl.KMFConfig, trace: bool):
-    """``(plant, task, key, S) -> results`` for one episode (pure; vmap it)."""
+def n_iterations(config, m: int) -> int:
+    """Scan length: the budget, discovery probes (2 per actuator for KMF, up to 1 for Broyden's
+    skipped inactive actuators) and a final judgement."""
+    extra = 0
+    if _is_kmf(config) and config.discovery == "probe":
+        extra = 2 * m
+    elif isinstance(config, baselines.BroydenConfig):
+        extra = m
+    return int(config.budget) + extra + 1
 
-    def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array):
+
+def _noisy(obs: jax.Array, key: jax.Array, noise: jax.Array) -> jax.Array:
+    """Tracker noise on DQ observations ``(n, 8)``: ``noise = [position std (m), rotation std (rad)]``.
+
+    With zero noise the observation is returned bit for bit.
+    """
+    kp, kr = jax.random.split(key)
+    n = obs.shape[0]
+    t = dq_translation(obs) + noise[0] * jax.random.normal(kp, (n, 3), obs.dtype)
+    rv = noise[1] * jax.random.normal(kr, (n, 3), obs.dtype)
+    dr = qexp(jnp.concatenate([jnp.zeros((n, 1), obs.dtype), 0.5 * rv], axis=-1))
+    return jnp.where(jnp.any(noise > 0), dq_from_pose(t, qmul(dr, obs[:, :4])), obs)
+
+
+def _controller(config):
+    """``(init(key, n, m, S), step(state, obs, targets, joints, model))`` for a controller config."""
+    if _is_kmf(config):
+        def init(key, n, m, S):
+            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None)
+
+        def step(state, obs, targets, joints, model):
+            return ctl.step(config, state, obs, targets)  # KMF sees poses only
+        return init, step
+    if isinstance(config, (baselines.BroydenConfig, baselines.DLSConfig)):
+        def init(key, n, m, S):
+            return baselines.init(config, key, n, m, S)
+
+        def step(state, obs, targets, joints, model):
+            if isinstance(config, baselines.DLSConfig):
+                return baselines.step(config, state, obs, targets, joints, model)
+            return baselines.step(config, state, obs, targets)  # Broyden sees poses only
+        return init, step
+    raise TypeError(f"unknown controller config {type(config).__name__}")
+
+
+def episode_fn(config, trace: bool, change: bool = False):
+    """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
+
+    ``model`` is the plant a model-based controller (DLS) believes in; the
+    others ignore it. ``extra``: ``noise (2,)`` (tracker noise, see
+    ``EngineConfig``) and, with ``change``, ``after`` (the plant from step
+    ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: empty the
+    KMF memory at the change). KMF episodes also report ``memory_size``, the
+    number of observations in the memory at the end. Success needs the controller to
+    stop on "reached" *and* the true distances (without tracker noise) to be
+    within ``sigma``.
+    """
+    c_init, c_step = _controller(config)
+
+    def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
         n, m = plant.n_points, plant.n_joints
         ps = reset(plant, task.start_q)
-        cs = ctl.init(config, key, n, m, S if config.discovery == "oracle" else None)
+        nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
+        cs = c_init(key, n, m, S)
 
-        def body(carry, _):
+        def plant_at(i):
+            if not change:
+                return plant
+            later = i >= extra["change_step"]
+            # Leaf by leaf: the static metadata (collision-only bounds) stays that of ``plant``.
+            leaves, treedef = jax.tree_util.tree_flatten(plant)
+            after = jax.tree_util.tree_leaves(extra["after"])
+            return jax.tree_util.tree_unflatten(treedef, [jnp.where(later, b, a) for a, b in zip(leaves, after)])
+
+        def body(carry, i):
             ps, cs = carry
-            obs = observe(plant, ps)
-            cs_new, b, info = ctl.step(config, cs, obs, task.targets)
+            pl = plant_at(i)
+            if change and _is_kmf(config):
+                fresh = init_memory(config.capacity, n, m, cs.memory.disp.dtype)
+                wipe = extra["reset_memory"] & (i == extra["change_step"])
+                cs = dataclasses.replace(cs, memory=jax.tree_util.tree_map(
+                    lambda a, b: jnp.where(wipe, b, a), cs.memory, fresh))
+            obs = _noisy(observe(pl, ps), jax.random.fold_in(nkey, i), extra["noise"])
+            cs_new, b, info = c_step(cs, obs, task.targets, joint_positions(pl, ps), model)
             moving = cs_new.phase != ctl.DONE
-            ps_next = actuate(plant, ps, b)
+            ps_next = actuate(pl, ps, b)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
             if trace:
-                out = {"dist": info["dist"], "phase": cs_new.phase, "q": joint_positions(plant, ps), "b": b}
+                out = {"dist": info["dist"], "phase": cs_new.phase, "q": joint_positions(pl, ps), "b": b}
             return (ps, cs_new), out
 
-        (ps, cs), tr = jax.lax.scan(body, (ps, cs), None, length=n_iterations(config, m))
-        # The controller's own distance (dq_dist of every point to its target), without
-        # tracing a second controller step.
-        final = dq_dist(observe(plant, ps).astype(task.targets.dtype), task.targets)
+        T = n_iterations(config, m)
+        (ps, cs), tr = jax.lax.scan(body, (ps, cs), jnp.arange(T))
+        # The true distances of every point to its target (no tracker noise), on the robot
+        # as it is at the end.
+        final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
+        truly = jnp.all(final < config.sigma)
+        reason = jnp.where(cs.phase == ctl.DONE, cs.reason, ctl.REASON_BUDGET)
+        reason = jnp.where(cs.success & ~truly, ctl.REASON_TRACKER, reason)
         res = {
-            "success": cs.success,
+            "success": cs.success & truly,
             "steps": cs.steps,
             "explore_steps": cs.explore_steps,
             "discovery_steps": cs.discovery_steps,
-            "reason": jnp.where(cs.phase == ctl.DONE, cs.reason, ctl.REASON_BUDGET),
+            "reason": reason,
             "final_dist": final,
             "final_q": joint_positions(plant, ps),
             "S": cs.S,
         }
+        if _is_kmf(config):
+            res["memory_size"] = jnp.sum(cs.memory.valid.astype(jnp.int32))
         if trace:
             res["trace"] = tr
         return res
@@ -104,9 +202,11 @@ def episode_fn(config: ctl.KMFConfig, trace: bool):
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_chunk(config: ctl.KMFConfig, trace: bool, plant_batched: bool = False):
-    ep = episode_fn(config, trace)
-    return jax.jit(jax.vmap(ep, in_axes=(0 if plant_batched else None, 0, 0, None)))
+def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
+    ep = episode_fn(config, trace, change)
+    pa = 0 if plant_batched else None
+    extra_axes = {"noise": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
+    return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
 def stack_plants(plants) -> Plant:
@@ -143,6 +243,8 @@ def run_episodes(
     first_index: int = 0,
     progress=None,
     plant_batched: bool = False,
+    model: Plant | None = None,
+    plant_after: Plant | None = None,
 ) -> dict[str, np.ndarray]:
     """Run ``len(tasks)`` episodes; returns NumPy arrays with a leading episode axis.
 
@@ -156,6 +258,11 @@ def run_episodes(
       progress: optional callable ``(episodes_done, total)`` after each chunk.
       plant_batched: ``plant`` carries one robot variant per episode
         (``stack_plants``); its arrays have the leading axis ``B``.
+      model: the plant a model-based controller (``DLSConfig``) uses for its
+        Jacobian (default: the true ``plant``); give the nominal robot's
+        plant to study a mis-specified model. Ignored by the others.
+      plant_after: with ``engine.change_step > 0``, the robot from that step
+        on (same structure as ``plant``, e.g. a longer link).
 
     Returns:
       ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
@@ -173,9 +280,9 @@ def run_episodes(
             f"tasks must have targets (B, {n}, 8) and start_q (B, {m}) for this plant, "
             f"got {tasks.targets.shape} and {tasks.start_q.shape}"
         )
-    if config.discovery == "oracle":
+    if not _is_kmf(config) or config.discovery == "oracle":
         if S is None:
-            raise ValueError("controller.discovery='oracle' needs S: use engine.oracle_assignment(robot, plant)")
+            raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
         S = jnp.asarray(S, jnp.float32)
     else:
         S = jnp.zeros((n, m), jnp.float32)
@@ -184,7 +291,22 @@ def run_episodes(
         sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
         if sizes != {B}:
             raise ValueError(f"a batched plant must have one variant per task ({B}), got leading sizes {sorted(sizes)}")
-    fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched))
+    dls = isinstance(config, baselines.DLSConfig)
+    if dls and model is None:
+        if plant_batched:
+            raise ValueError("controller 'dls' with per-episode robot variants needs model= (the plant it believes in)")
+        model = plant
+    if not dls:
+        model = None
+    change = int(engine.change_step) > 0
+    if change != (plant_after is not None):
+        raise ValueError("engine.change_step > 0 and plant_after go together (the robot after the change)")
+    if change:
+        shapes = lambda p: [np.shape(x) for x in jax.tree_util.tree_leaves(p)]  # noqa: E731
+        if shapes(plant_after) != shapes(plant):
+            raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
+    fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched), change)
+    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], jnp.float32)}
     outs = []
     done = 0
     for start in range(0, B, chunk):
@@ -197,7 +319,13 @@ def run_episodes(
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
         pl = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], plant) if plant_batched else plant
         t0 = time.perf_counter()
-        res = jax.device_get(fn(pl, sub, keys, S))
+        ex = dict(extra)
+        if change:
+            ex["after"] = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], plant_after) \
+                if plant_batched else plant_after
+            ex["change_step"] = jnp.int32(engine.change_step)
+            ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
+        res = jax.device_get(fn(pl, sub, keys, S, model, ex))
         wall = time.perf_counter() - t0
         keep = stop - start
         res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)

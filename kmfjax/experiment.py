@@ -43,6 +43,7 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from . import robots
+from .baselines import BroydenConfig, DLSConfig
 from .controller import KMFConfig
 from .engine import EngineConfig, oracle_assignment, run_episodes
 from .paper import cell_stats, format_table, paper_table
@@ -56,9 +57,10 @@ __all__ = ["Cell", "Plan", "plan", "run", "EPISODE_COLUMNS", "CONTROLLERS"]
 
 log = logging.getLogger("kmfjax")
 
-CONTROLLERS = ("kmf",)
+CONTROLLERS = ("kmf", "broyden", "dls")
+_BASELINE_KEYS = ("damping", "max_joint_step")
 EPISODE_COLUMNS = (
-    "experiment", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
+    "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
     "final_dist_max", "wall_s", "sigma", "budget",
 )
@@ -79,11 +81,13 @@ class Cell:
 class Plan:
     """A validated run: controller settings, plant settings, the robots per arrangement and the cells."""
 
-    controller: KMFConfig
+    controller: object  # KMFConfig, BroydenConfig or DLSConfig
     plant: PlantConfig
     robots: dict
     cells: tuple[Cell, ...]
     engine: EngineConfig
+    models: dict  # arrangement -> the robot a model-based controller believes in (the nominal one)
+    after: dict  # arrangement -> the robot after a mid-episode change (empty without one)
 
 
 def _fail(key: str, msg: str):
@@ -137,21 +141,41 @@ def plan(cfg) -> Plan:
     name = c.pop("name")
     if name not in CONTROLLERS:
         _fail("controller.name", f"unknown controller {name!r}; available: {list(CONTROLLERS)}")
-    if c.get("h_weights") is not None:
-        c["h_weights"] = tuple(float(x) for x in c["h_weights"])
-    reg = _wrap("regression", RegressionConfig, **_container(cfg.regression))
-    kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), regression=reg, **c)
-    engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace))
+    if name == "kmf":
+        for k in _BASELINE_KEYS:
+            c.pop(k)
+        if c.get("h_weights") is not None:
+            c["h_weights"] = tuple(float(x) for x in c["h_weights"])
+        reg = _wrap("regression", RegressionConfig, **_container(cfg.regression))
+        kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), regression=reg, **c)
+    else:
+        cls = BroydenConfig if name == "broyden" else DLSConfig
+        keys = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget"}
+        kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), **{k: c[k] for k in keys})
+    sc = cfg.scenario
+    if int(sc.change_step) < 0:
+        _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
+    if int(sc.change_step) > 0 and float(sc.link_factor) == 1.0:
+        _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
+    engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace),
+                   noise_pos=float(cfg.engine.noise_pos), noise_rot=float(cfg.engine.noise_rot),
+                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
     plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
 
     spec = {k: v for k, v in _container(cfg.robot).items() if v is not None}
+    true_spec = _changed_spec(spec, cfg.scenario)
     arrangements = _container(cfg.arrangements) or {"robot": list(spec.get("sites") or ["end"])}
-    robots_by = {}
+    robots_by, models, after = {}, {}, {}
+    mid = int(cfg.scenario.change_step) > 0
     for arr, sites in arrangements.items():
         if not sites:
             _fail(f"arrangements.{arr}", "needs at least one control-point site")
-        robots_by[arr] = _wrap(f"arrangements.{arr}" if cfg.arrangements else "robot.sites",
-                               _robot, spec, list(sites))
+        key = f"arrangements.{arr}" if cfg.arrangements else "robot.sites"
+        models[arr] = _wrap(key, _robot, spec, list(sites))
+        changed = _wrap(key, _robot, true_spec, list(sites))
+        robots_by[arr] = models[arr] if mid else changed
+        if mid:
+            after[arr] = changed
     m = next(iter(robots_by.values())).n_joints
     dofs = list(cfg.dofs) or [m if plant_cfg.n_enabled is None else int(plant_cfg.n_enabled)]
     key_dof = "dofs" if cfg.dofs else "plant.n_enabled"
@@ -184,7 +208,26 @@ def plan(cfg) -> Plan:
         for d in dofs:
             for task in tasks:
                 cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), task))
-    return Plan(kmf, plant_cfg, robots_by, tuple(cells), engine)
+    return Plan(kmf, plant_cfg, robots_by, tuple(cells), engine, models, after)
+
+
+def _changed_spec(spec: dict, scenario) -> dict:
+    """The true robot of a ``link_change`` scenario: DH row ``scenario.link`` with ``a`` and ``d`` scaled."""
+    factor = float(scenario.link_factor)
+    if factor == 1.0:
+        return spec
+    if not factor > 0:
+        _fail("scenario.link_factor", f"must be > 0, got {factor}")
+    if "dh" not in spec:
+        _fail("scenario.link_factor", f"changes a DH row; robot {spec.get('name')!r} has no 'dh' table")
+    rows = [dict(r) for r in spec["dh"]]
+    i = int(scenario.link)
+    if not 1 <= i <= len(rows):
+        _fail("scenario.link", f"must be between 1 and {len(rows)} (the DH rows), got {i}")
+    for k in ("a", "d"):
+        if k in rows[i - 1]:
+            rows[i - 1][k] = float(rows[i - 1][k]) * factor
+    return {**spec, "dh": rows}
 
 
 def _progress_bar(total: int, enabled: bool):
@@ -201,16 +244,21 @@ def _atomic_write(path: Path, write) -> None:
 
 def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
     robot = p.robots[cell.arrangement]
-    plant = _wrap("plant", make_plant, robot, dataclasses.replace(p.plant, n_enabled=cell.dof))
+    pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)
+    plant = _wrap("plant", make_plant, robot, pcfg)
+    plant_after = _wrap("plant", make_plant, p.after[cell.arrangement], pcfg) if p.after else None
+    final_plant = plant if plant_after is None else plant_after  # targets: reachable by the robot at the end
     E = int(cfg.episodes)
     home = np.asarray(robot.home, np.float32)
     if cell.task == "random":
         q = float(cfg.task.q_range)
-        tasks = random_tasks(plant, jax.random.fold_in(key, 0), E, home - q, home + q, start_q=home,
+        jr = np.asarray(plant.joint_range)
+        lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
+        tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), E, lo, hi, start_q=home,
                              min_dist=float(cfg.task.min_dist), candidates=int(cfg.task.candidates))
         target_id = np.arange(E)
     else:
-        tasks = stack_tasks(named_task(plant, cell.task, start_q=home), E)
+        tasks = stack_tasks(named_task(final_plant, cell.task, start_q=home), E)
         target_id = np.zeros(E, int)
     last = [0]
 
@@ -219,10 +267,13 @@ def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
         last[0] = done
 
     t0 = time.perf_counter()
+    model = None
+    if isinstance(p.controller, DLSConfig):
+        model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
     res = run_episodes(plant, tasks, p.controller, jax.random.fold_in(key, 1), S=oracle_assignment(robot, plant),
-                       engine=p.engine, progress=progress)
+                       engine=p.engine, progress=progress, model=model, plant_after=plant_after)
     wall = time.perf_counter() - t0
-    meta = {"experiment": str(cfg.experiment), "robot": robot.name, "controller": str(cfg.controller.name),
+    meta = {"experiment": str(cfg.experiment), "scenario": str(cfg.scenario.name), "robot": robot.name, "controller": str(cfg.controller.name),
             "seed": int(cfg.seed), "cell": cell.index, "arrangement": cell.arrangement,
             "points": ",".join(cell.sites), "n_points": len(cell.sites), "dof": cell.dof, "task": cell.task,
             "sigma": float(cfg.sigma), "budget": int(cfg.budget)}
@@ -248,6 +299,7 @@ def _summary(cfg, ep: pd.DataFrame, cells_wall: list[float], p: Plan) -> dict:
                       "dof": cell.dof, "task": cell.task, "wall_s": w, **cell_stats(g)})
     out = {
         "experiment": str(cfg.experiment),
+        "scenario": str(cfg.scenario.name),
         "robot": str(ep["robot"].iloc[0]),
         "controller": str(cfg.controller.name),
         "seed": int(cfg.seed),

@@ -59,6 +59,8 @@ class PlantConfig:
       gravity: turn gravity on (-9.81 m/s^2 along z) or off.
       kp: position-servo gain; damping, frictionloss, armature: per joint.
       timestep: physics timestep in seconds.
+      joint_limit: if set, commands are clipped to ``+-joint_limit`` rad on
+        every joint (within the robot's own ranges): realistic joint limits.
     """
 
     mode: Literal["kinematic", "dynamic", "pulse"] = "kinematic"
@@ -70,6 +72,7 @@ class PlantConfig:
     frictionloss: float | None = None
     armature: float | None = None
     timestep: float | None = None
+    joint_limit: float | None = None
 
     def __post_init__(self):
         if self.mode not in ("kinematic", "dynamic", "pulse"):
@@ -80,6 +83,8 @@ class PlantConfig:
             v = getattr(self, key)
             if v is not None and v < 0:
                 raise ValueError(f"plant.{key} must be >= 0, got {v}")
+        if self.joint_limit is not None and not self.joint_limit > 0:
+            raise ValueError(f"plant.joint_limit must be > 0, got {self.joint_limit}")
         if self.timestep is not None and not self.timestep > 0:
             raise ValueError(f"plant.timestep must be > 0, got {self.timestep}")
 
@@ -155,9 +160,14 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
     model = _configured_model(robot, config)
     enabled = np.zeros(m, dtype=np.float32)
     enabled[m - n_enabled:] = 1.0
-    jr = robot.joint_range
+    jr = np.array(robot.joint_range, dtype=float)
+    if config.joint_limit is not None:
+        jr[:, 0] = np.maximum(jr[:, 0], -config.joint_limit)
+        jr[:, 1] = np.minimum(jr[:, 1], config.joint_limit)
+        if np.any(jr[:, 0] > jr[:, 1]):
+            raise ValueError(f"plant.joint_limit={config.joint_limit} leaves no range for some joints of {robot.name!r}")
     return Plant(
-        model=mjx.put_model(model),
+        model=_canonical_statics(mjx.put_model(model), model),
         site_ids=jnp.asarray(robot.site_ids, dtype=jnp.int32),
         qpos_adr=jnp.asarray(robot.qpos_adr, dtype=jnp.int32),
         joint_range=jnp.asarray(jr, dtype=jnp.float32),
@@ -165,6 +175,20 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
         mode=config.mode,
         substeps=int(config.substeps),
     )
+
+
+def _canonical_statics(mx: mjx.Model, model: mujoco.MjModel) -> mjx.Model:
+    """Zero the height-field bounding radii when the model has no height field.
+
+    MJX keeps them as static metadata, so two robots that differ only in a link
+    length would otherwise compile separately; without height fields they are
+    never read.
+    """
+    impl = getattr(mx, "_impl", None)
+    if model.nhfield == 0 and impl is not None and hasattr(impl, "geom_rbound_hfield"):
+        impl = impl.replace(geom_rbound_hfield=np.zeros_like(np.asarray(impl.geom_rbound_hfield)))
+        mx = mx.replace(_impl=impl)
+    return mx
 
 
 def _kinematics(plant: Plant, data: mjx.Data, q: jax.Array) -> mjx.Data:

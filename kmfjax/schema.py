@@ -45,6 +45,7 @@ __all__ = [
     "RegressionSchema",
     "TaskSchema",
     "EngineSchema",
+    "ScenarioSchema",
     "RunSchema",
     "register",
     "PAPER_RESULTS",
@@ -113,8 +114,11 @@ def _schema_of(cls, name: str, drop=(), extra=()):
 #: ``kmfjax.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
 PlantSchema = _schema_of(PlantConfig, "PlantSchema")
 #: The KMF controller (``KMFConfig``) plus its ``name``; ``sigma`` and ``budget`` are top-level keys.
+#: ``damping`` and ``max_joint_step`` belong to the baselines (``kmfjax.baselines``); ``probe``
+#: and ``step_size`` are shared.
 ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "regression"),
-                              extra=[("name", str, field(default="kmf"))])
+                              extra=[("name", str, field(default="kmf")), ("damping", float, field(default=0.02)),
+                                     ("max_joint_step", float, field(default=0.1))])
 #: ``kmfjax.regression.RegressionConfig``.
 RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
 
@@ -132,10 +136,26 @@ class TaskSchema:
 
 @dataclasses.dataclass
 class EngineSchema:
-    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``."""
+    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; tracker noise."""
 
     chunk_size: int = 256
     trace: bool = False
+    noise_pos: float = 0.0
+    noise_rot: float = 0.0
+
+
+@dataclasses.dataclass
+class ScenarioSchema:
+    """``name`` (written into the results); ``link_factor != 1`` scales DH row ``link``'s lengths
+    (``a`` and ``d``, 1-based) of the true robot, while a model-based controller keeps the original:
+    from the start (``change_step = 0``, a robot changed between episodes) or from step
+    ``change_step`` on (mid-episode; ``reset_memory`` then empties KMF's memory at the change)."""
+
+    name: str = "nominal"
+    link: int = 5
+    link_factor: float = 1.0
+    change_step: int = 0
+    reset_memory: bool = False
 
 
 @dataclasses.dataclass
@@ -155,6 +175,7 @@ class RunSchema:
     regression: RegressionSchema = field(default_factory=RegressionSchema)
     task: TaskSchema = field(default_factory=TaskSchema)
     engine: EngineSchema = field(default_factory=EngineSchema)
+    scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
 
 
 _registered = False

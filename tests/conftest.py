@@ -102,6 +102,8 @@ _GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue  # the test chose its group
         mod = item.module.__name__.rsplit(".", 1)[-1]
         group = item.nodeid if mod in _SPLIT_MODULES else _GROUPS.get(mod, mod)
         item.add_marker(pytest.mark.xdist_group(group))

@@ -1,0 +1,6 @@
+# Model-based oracle: damped least squares with the true Jacobian of the (nominal) MJX
+# model at the measured joints (kmfjax.baselines.DLSConfig).
+name: dls
+step_size: 0.08
+damping: 0.02
+max_joint_step: 0.1

@@ -1,0 +1,251 @@
+"""Baseline controllers, run by the same engine on the same episodes as the KMF controller.
+
+Both command a damped least-squares step toward the same intermediate target
+as KMF (``sclerp(q_i, d_f, t)`` with ``t = min(1, step_size / dq_dist)``, the
+shared per-step motion bound in task space), on the stacked control-point
+twists ``e (6 n,)``: for point ``i``, ``[t_target - t_now (3), rotvec(r_target
+r_now^*) (3)]``, both in the world frame. The joint step is
+
+    b = J^T (J J^T + damping^2 I)^-1 e,  clipped to +-max_joint_step,
+
+and the episode ends as KMF's does (every point within ``sigma``, or
+``budget`` commands, or a non-finite value).
+
+- ``broyden`` (``BroydenConfig``): model-less. It sees what KMF sees (poses
+  and its own commands) and the same actuator mask (the oracle ``S``). It
+  estimates ``J (6 n, m)`` by one finite-difference probe per active
+  actuator at the start (``probe`` rad; counted as exploration steps, against
+  the budget) and then updates it after every step with Broyden's rank-one
+  secant update ``J += (y - J s) s^T / (s^T s)`` (``s``: the command, ``y``:
+  the observed twist).
+- ``dls`` (``DLSConfig``): the model-based oracle. It knows the robot's
+  model (a ``Plant``, the nominal one: with a changed robot it keeps the
+  original model) and reads the joint positions; ``J`` is the true Jacobian
+  of the model's forward kinematics at those joints (``mjx.jac``),
+  restricted to the enabled joints.
+
+The state is a ``BaselineState`` with the fields the engine reads (``phase``,
+``steps``, ``success``, ``reason``, ...), named as in ``ControllerState``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from .controller import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL
+from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
+
+__all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
+
+
+def _check(cfg, name):
+    def bad(key, msg):
+        raise ValueError(f"controller.{key} {msg}")
+
+    if not cfg.sigma > 0:
+        bad("sigma", f"must be > 0, got {cfg.sigma}")
+    if int(cfg.budget) < 1:
+        bad("budget", f"must be >= 1, got {cfg.budget}")
+    if not cfg.step_size > 0:
+        bad("step_size", f"must be > 0, got {cfg.step_size}")
+    if not cfg.damping >= 0:
+        bad("damping", f"must be >= 0, got {cfg.damping}")
+    if not cfg.max_joint_step > 0:
+        bad("max_joint_step", f"must be > 0, got {cfg.max_joint_step}")
+
+
+@dataclasses.dataclass(frozen=True)
+class BroydenConfig:
+    """Broyden's method on the task Jacobian (hashable: a static argument).
+
+    ``probe``: finite-difference step per actuator (rad); ``damping``: the
+    damped pseudo-inverse's lambda; ``max_joint_step``: the clip on each joint
+    increment (rad).
+    """
+
+    sigma: float = 0.03
+    budget: int = 150
+    step_size: float = 0.08
+    damping: float = 0.02
+    max_joint_step: float = 0.1
+    probe: float = 0.05
+
+    def __post_init__(self):
+        _check(self, "broyden")
+        if not self.probe > 0:
+            raise ValueError(f"controller.probe must be > 0, got {self.probe}")
+
+
+@dataclasses.dataclass(frozen=True)
+class DLSConfig:
+    """Damped least squares with the model's true Jacobian (the oracle)."""
+
+    sigma: float = 0.03
+    budget: int = 150
+    step_size: float = 0.08
+    damping: float = 0.02
+    max_joint_step: float = 0.1
+
+    def __post_init__(self):
+        _check(self, "dls")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class BaselineState:
+    """``J (6 n, m)`` (Broyden's estimate; unused by DLS), ``S (n, m)``, ``probe_index``, the last
+    command and poses, and the engine's bookkeeping fields (as in ``ControllerState``)."""
+
+    S: jax.Array
+    J: jax.Array
+    phase: jax.Array
+    steps: jax.Array
+    explore_steps: jax.Array
+    discovery_steps: jax.Array
+    probe_index: jax.Array
+    last_b: jax.Array
+    last_pose: jax.Array
+    has_last: jax.Array
+    success: jax.Array
+    reason: jax.Array
+    key: jax.Array
+
+
+def twist(p: jax.Array, q: jax.Array) -> jax.Array:
+    """World-frame twist from pose ``p`` to pose ``q`` (DQs ``(..., 8)``): ``(..., 6)`` = [dt, rotvec]."""
+    dt = dq_translation(q) - dq_translation(p)
+    r = qcanonical(qmul(q[..., :4], qconj(p[..., :4])))
+    return jnp.concatenate([dt, 2.0 * qlog(r)[..., 1:]], axis=-1)
+
+
+def model_jacobian(plant, q: jax.Array) -> jax.Array:
+    """True task Jacobian ``(6 n, m)`` of ``plant``'s control points at joints ``q (m,)``.
+
+    Rows per point: d(position)/dq (3) and the world-frame angular velocity
+    per unit joint rate (3), from MJX's own Jacobian (``mjx.jac``, after
+    ``kinematics`` and ``com_pos``) at the control-point sites.
+    """
+    from mujoco import mjx
+
+    model = plant.model
+    data = mjx.make_data(model)
+    data = mjx.kinematics(model, data.replace(qpos=data.qpos.at[plant.qpos_adr].set(q.astype(data.qpos.dtype))))
+    data = mjx.com_pos(model, data)
+    # dof index of each actuated joint (hinge/slide: one dof each).
+    joint = jnp.argmax(jnp.asarray(model.jnt_qposadr)[None, :] == plant.qpos_adr[:, None], axis=1)
+    dof = jnp.asarray(model.jnt_dofadr)[joint]
+    body = jnp.asarray(model.site_bodyid)[plant.site_ids]
+
+    def one(point, b):
+        jp, jr = mjx.jac(model, data, point, b)  # (nv, 3) each
+        return jnp.concatenate([jp[dof].T, jr[dof].T], axis=0)  # (6, m)
+
+    J = jax.vmap(one)(data.site_xpos[plant.site_ids], body)  # (n, 6, m)
+    return J.reshape(-1, q.shape[0]).astype(q.dtype)
+
+
+def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32) -> BaselineState:
+    n, m = int(n_points), int(n_actuators)
+    if S is None:
+        raise ValueError("the baselines need the actuator mask S (n, m) (the oracle assignment)")
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    probing = isinstance(config, BroydenConfig)
+    return BaselineState(
+        S=jnp.asarray(S, dtype),
+        J=jnp.zeros((6 * n, m), dtype),
+        phase=i32(EXPLORE if probing else EXPLOIT),
+        steps=i32(0),
+        explore_steps=i32(0),
+        discovery_steps=i32(0),
+        probe_index=i32(0 if probing else m),
+        last_b=jnp.zeros((m,), dtype),
+        last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
+        has_last=jnp.asarray(False),
+        success=jnp.asarray(False),
+        reason=i32(REASON_NONE),
+        key=key,
+    )
+
+
+def _dls_step(J, e, damping, max_step):
+    JJ = J @ J.T + (damping**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    b = J.T @ jnp.linalg.solve(JJ, e)
+    return jnp.clip(b, -max_step, max_step)
+
+
+def step(config, state: BaselineState, observation, targets, joints=None, model=None):
+    """One step: ``(state, b (m,), info)``; ``joints`` and ``model`` are used by DLS only."""
+    n, m = state.S.shape
+    dtype = state.S.dtype
+    obs = observation.astype(dtype)
+    targets = targets.astype(dtype)
+    finished = state.phase == DONE
+    active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
+    broyden = isinstance(config, BroydenConfig)
+
+    # Learn from the last command (Broyden).
+    J = state.J
+    if broyden:
+        y = twist(state.last_pose, obs).reshape(-1)
+        s = state.last_b
+        was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
+        j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
+        J_probe = J.at[:, j_last].set(y / config.probe)
+        ss = jnp.dot(s, s)
+        J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
+        J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
+
+    dist = dq_dist(obs, targets)
+    reached = jnp.all(dist < config.sigma)
+    numerical = ~jnp.all(jnp.isfinite(obs)) | ~jnp.all(jnp.isfinite(J))
+    out_of_budget = state.steps >= config.budget
+
+    # Probes first (Broyden): one per active actuator, inactive ones skipped without a step.
+    probing = jnp.asarray(False)
+    probe_index = state.probe_index
+    if broyden:
+        j = jnp.clip(probe_index, 0, m - 1)
+        probing = probe_index < m
+        b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
+        probe_index = probe_index + probing.astype(jnp.int32)
+
+    t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
+    inter = sclerp(obs, targets, t)
+    e = twist(obs, inter).reshape(-1)
+    if broyden:
+        Jm = J
+    else:
+        Jm = model_jacobian(model, joints.astype(dtype)).astype(dtype) * model.enabled.astype(dtype)[None, :]
+    b_move = _dls_step(Jm, e, config.damping, config.max_joint_step) * active
+    if broyden:
+        b = jnp.where(probing, b_probe, b_move)
+    else:
+        b = b_move
+    numerical = numerical | ~jnp.all(jnp.isfinite(b))
+    stop = (reached & ~probing) | out_of_budget | numerical
+    b = jnp.where(stop, jnp.zeros_like(b), b)
+    sent = ~stop & jnp.any(b != 0)
+    counted = ~stop & (~probing | (jnp.sum(jnp.abs(b)) > 0))
+    phase = jnp.where(stop, DONE, jnp.where(probing, EXPLORE, EXPLOIT)).astype(jnp.int32)
+    reason = jnp.where(numerical, REASON_NUMERICAL, jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE))
+    new = BaselineState(
+        S=state.S,
+        J=J,
+        phase=phase,
+        steps=state.steps + counted.astype(jnp.int32),
+        explore_steps=state.explore_steps + (counted & probing).astype(jnp.int32),
+        discovery_steps=state.discovery_steps,
+        probe_index=probe_index,
+        last_b=b,
+        last_pose=obs,
+        has_last=sent,
+        success=reached & ~numerical & ~probing,
+        reason=reason.astype(jnp.int32),
+        key=state.key,
+    )
+    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+    b = jnp.where(finished, jnp.zeros_like(b), b)
+    return new, b, {"phase": new.phase, "dist": dist, "done": new.phase == DONE}
