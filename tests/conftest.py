@@ -64,12 +64,12 @@ def runs_root(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def paper_runs(runs_root):
-    """``{experiment: (cfg, summary)}`` for table2, table4, robustness and smoke at the SMALL size."""
+    """``{experiment: (cfg, summary)}`` for every experiment file at the SMALL size."""
     from kmfjax import experiment
     from kmfjax.cli import compose
 
     out = {}
-    for name in ("table2", "table4", "robustness", "smoke"):
+    for name in ("table2", "table4", "robustness", "smoke", "compare"):
         cfg = compose([f"experiment={name}", *SMALL])
         out[name] = (cfg, experiment.run(cfg, runs_root / name))
     return out
@@ -78,17 +78,22 @@ def paper_runs(runs_root):
 @pytest.fixture(scope="session")
 def sweep_run(runs_root, paper_runs):
     """An in-process multirun (``kmfjax -m experiment=robustness *SWEEP``) into ``runs_root/sweep``."""
+    return _multirun(["experiment=robustness", *SWEEP, *SMALL], runs_root / "sweep")
+
+
+def _multirun(overrides, sweep_dir):
+    """``kmfjax -m <overrides>`` in this process (the compiled functions are shared)."""
     import sys
 
     from kmfjax import cli
 
     argv = sys.argv
-    sys.argv = ["kmfjax", "-m", "experiment=robustness", *SWEEP, *SMALL, f"hydra.sweep.dir={runs_root / 'sweep'}"]
+    sys.argv = ["kmfjax", "-m", *overrides, f"hydra.sweep.dir={sweep_dir}"]
     try:
         cli.main()
     finally:
         sys.argv = argv
-    return runs_root / "sweep"
+    return sweep_dir
 
 
 # pytest-xdist (`-n auto --dist loadgroup`, pyproject.toml): tests run on as many
@@ -107,3 +112,13 @@ def pytest_collection_modifyitems(config, items):
         mod = item.module.__name__.rsplit(".", 1)[-1]
         group = item.nodeid if mod in _SPLIT_MODULES else _GROUPS.get(mod, mod)
         item.add_marker(pytest.mark.xdist_group(group))
+
+
+COMPARE = ["controller=kmf", "scenario=nominal,tracker_noise"]
+
+
+@pytest.fixture(scope="session")
+def compare_run(runs_root, paper_runs):
+    """A small ``compare`` multirun (KMF, two scenarios) into ``runs_root/baselines``; it reuses the
+    robustness run's compiled episodes (tracker noise is data, not a new compilation)."""
+    return _multirun(["experiment=compare", *COMPARE, *SMALL], runs_root / "baselines")

@@ -231,3 +231,13 @@ def test_noise_and_gravity_really_change_the_plant():
     err = np.asarray(twist(obs, noisy))
     assert 2e-4 < np.abs(err[:, :3]).mean() < 3e-3 and 1e-3 < np.abs(err[:, 3:]).mean() < 1e-2
     np.testing.assert_array_equal(np.asarray(_noisy(obs, jax.random.key(0), jnp.zeros(2))), np.asarray(obs))
+
+
+@pytest.mark.parametrize("robot", ["planar2", "arm3", "panda7", "snake"])
+def test_robots_scenario_composes_for_every_builtin_robot(robot):
+    """The `robots` comparison (README): the other robots with their own control points."""
+    for c in ("kmf", "broyden", "dls"):
+        plan = experiment.plan(compose([*BASE, f"controller={c}", "scenario=nominal", "arrangement=robot_sites",
+                                        f"robot={robot}"]))
+        (arr, r), = plan.robots.items()
+        assert r.name == robot and plan.cells[0].dof == r.n_joints

@@ -26,7 +26,7 @@ EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml"))
 
 
 def test_every_experiment_file_is_exercised():
-    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke"}
+    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare"}
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
@@ -182,3 +182,20 @@ def test_typos_and_types_fail_in_hydra(override, key):
     with pytest.raises((HydraException, OmegaConfBaseException)) as e:
         compose([override])
     assert key in str(e.value)
+
+
+def test_compare_multirun_and_table(compare_run, capsys):
+    import runpy
+
+    df = results.load(compare_run)
+    assert set(df["scenario"]) == {"nominal", "tracker_noise"} and set(df["controller"]) == {"kmf"}
+    # The sweep's command line replaced the experiment file's full grid.
+    assert df["run_dir"].nunique() == 2
+    # Same targets in both scenarios (paired), different observations.
+    a, b = (df[df["scenario"] == s].sort_values("episode") for s in ("nominal", "tracker_noise"))
+    np.testing.assert_array_equal(a["target_q0"].to_numpy(), b["target_q0"].to_numpy())
+    main = runpy.run_path(str(Path(__file__).resolve().parents[1] / "experiments" / "compare.py"))["main"]
+    table = main([str(compare_run)])
+    out = capsys.readouterr().out
+    assert list(table["scenario"]) == ["nominal", "tracker_noise"] and "kmf success" in out
+    assert table["episodes"].tolist() == [2, 2]

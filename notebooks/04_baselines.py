@@ -1,0 +1,85 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+
+# %% [markdown]
+# # Baselines side by side: KMF, Broyden and DLS per scenario
+#
+# Reads a `compare` multirun (`kmfjax -m experiment=compare`: every controller x every
+# scenario on the same random targets) and plots the success rate within the budget
+# (Wilson 95% intervals), the steps of the successful episodes and the final accuracy.
+# Where the multirun is missing under `DATA`, it is run first (at full size that is
+# 21 jobs of 1,000 episodes: better on a GPU).
+
+# %% tags=["parameters"]
+DATA = "outputs/notebooks"  # the multirun is DATA/baselines
+EPISODES = None  # None: 1,000 random targets per job
+SWEEP = []  # extra sweep overrides, e.g. ["controller=kmf,dls", "scenario=nominal,gravity"]
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import kmfjax
+from kmfjax.compare import comparison_table, wide_table
+
+size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
+run_dir = kmfjax.ensure_run(Path(DATA) / "baselines", ["experiment=compare", *size, *SWEEP], multirun=True)
+df = kmfjax.load(run_dir)
+long = comparison_table(df)
+wide_table(long)
+
+# %%
+scenarios = list(dict.fromkeys(long["scenario"]))
+controllers = list(dict.fromkeys(long["controller"]))
+x = np.arange(len(scenarios))
+width = 0.8 / max(len(controllers), 1)
+fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
+for k, c in enumerate(controllers):
+    g = long[long["controller"] == c].set_index("scenario").reindex(scenarios)
+    err = [g["success"] - g["ci_low"], g["ci_high"] - g["success"]]
+    axes[0].bar(x + k * width, g["success"], width, yerr=err, capsize=2, label=c)
+    axes[1].bar(x + k * width, g["median_steps"], width, label=c)
+for ax, title in zip(axes, ["success within the budget", "median steps (successes)"]):
+    ax.set_xticks(x + width * (len(controllers) - 1) / 2)
+    ax.set_xticklabels(scenarios, rotation=30, ha="right")
+    ax.set_title(title)
+axes[0].set_ylim(0, 1.05)
+axes[0].legend()
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
+# Final accuracy: the largest final `dq_dist` over the control points, per episode
+# (sigma is the dotted line; failures sit above it).
+
+# %%
+fig, ax = plt.subplots(figsize=(10, 3.5))
+positions, data, labels = [], [], []
+for i, sc in enumerate(scenarios):
+    for k, c in enumerate(controllers):
+        v = df.query("scenario == @sc and controller == @c")["final_dist_max"].to_numpy()
+        if len(v):
+            positions.append(i + k * width)
+            data.append(v)
+            labels.append(f"{sc}\n{c}")
+ax.boxplot(data, positions=positions, widths=width * 0.9, showfliers=False)
+ax.axhline(float(df["sigma"].iloc[0]), ls=":", c="k")
+ax.set_yscale("log")
+ax.set_xticks(positions)
+ax.set_xticklabels(labels, rotation=90, fontsize=7)
+ax.set_ylabel("final dq_dist (max over points)")
+fig.tight_layout()
+plt.show()
