@@ -105,7 +105,17 @@ _SPLIT_MODULES = {"test_engine"}
 _GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
 
 
+# The longest groups first, so that the workers finish together (measured: each baseline
+# smoke fixture ~3 min, the experiment runs ~4 min, the engine tests ~1 min each).
+_FIRST = ("test_baselines", "test_experiment", "test_notebooks", "test_engine", "test_regression", "test_plant")
+
+
 def pytest_collection_modifyitems(config, items):
+    def rank(item):
+        mod = item.module.__name__.rsplit(".", 1)[-1]
+        return _FIRST.index(mod) if mod in _FIRST else len(_FIRST)
+
+    items[:] = sorted(items, key=rank)  # stable: the order within a module is kept
     for item in items:
         if item.get_closest_marker("xdist_group") is not None:
             continue  # the test chose its group
