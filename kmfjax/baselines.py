@@ -41,24 +41,34 @@ from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
 
 
-def _check(cfg, name):
-    def bad(key, msg):
-        raise ValueError(f"controller.{key} {msg}")
+@dataclasses.dataclass(frozen=True)
+class _StepConfig:
+    """Settings both baselines share: the success criterion, the budget and the step."""
 
-    if not cfg.sigma > 0:
-        bad("sigma", f"must be > 0, got {cfg.sigma}")
-    if int(cfg.budget) < 1:
-        bad("budget", f"must be >= 1, got {cfg.budget}")
-    if not cfg.step_size > 0:
-        bad("step_size", f"must be > 0, got {cfg.step_size}")
-    if not cfg.damping >= 0:
-        bad("damping", f"must be >= 0, got {cfg.damping}")
-    if not cfg.max_joint_step > 0:
-        bad("max_joint_step", f"must be > 0, got {cfg.max_joint_step}")
+    sigma: float = 0.03
+    budget: int = 150
+    step_size: float = 0.08
+    damping: float = 0.02
+    max_joint_step: float = 0.1
+
+    def __post_init__(self):
+        def bad(key, msg):
+            raise ValueError(f"controller.{key} {msg}")
+
+        if not self.sigma > 0:
+            bad("sigma", f"must be > 0, got {self.sigma}")
+        if int(self.budget) < 1:
+            bad("budget", f"must be >= 1, got {self.budget}")
+        if not self.step_size > 0:
+            bad("step_size", f"must be > 0, got {self.step_size}")
+        if not self.damping >= 0:
+            bad("damping", f"must be >= 0, got {self.damping}")
+        if not self.max_joint_step > 0:
+            bad("max_joint_step", f"must be > 0, got {self.max_joint_step}")
 
 
 @dataclasses.dataclass(frozen=True)
-class BroydenConfig:
+class BroydenConfig(_StepConfig):
     """Broyden's method on the task Jacobian (hashable: a static argument).
 
     ``probe``: finite-difference step per actuator (rad); ``damping``: the
@@ -66,31 +76,17 @@ class BroydenConfig:
     increment (rad).
     """
 
-    sigma: float = 0.03
-    budget: int = 150
-    step_size: float = 0.08
-    damping: float = 0.02
-    max_joint_step: float = 0.1
     probe: float = 0.05
 
     def __post_init__(self):
-        _check(self, "broyden")
+        super().__post_init__()
         if not self.probe > 0:
             raise ValueError(f"controller.probe must be > 0, got {self.probe}")
 
 
 @dataclasses.dataclass(frozen=True)
-class DLSConfig:
+class DLSConfig(_StepConfig):
     """Damped least squares with the model's true Jacobian (the oracle)."""
-
-    sigma: float = 0.03
-    budget: int = 150
-    step_size: float = 0.08
-    damping: float = 0.02
-    max_joint_step: float = 0.1
-
-    def __post_init__(self):
-        _check(self, "dls")
 
 
 @jax.tree_util.register_dataclass

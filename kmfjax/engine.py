@@ -315,14 +315,16 @@ def run_episodes(
         idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
         # Slices go through host memory: inputs that are all uncommitted arrays give one
         # compiled function whether the tasks came from a jit (committed) or not.
-        sub = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], tasks)
+        def take(tree):
+            return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], tree)
+
+        sub = take(tasks)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
-        pl = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], plant) if plant_batched else plant
+        pl = take(plant) if plant_batched else plant
         t0 = time.perf_counter()
         ex = dict(extra)
         if change:
-            ex["after"] = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], plant_after) \
-                if plant_batched else plant_after
+            ex["after"] = take(plant_after) if plant_batched else plant_after
             ex["change_step"] = jnp.int32(engine.change_step)
             ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
         res = jax.device_get(fn(pl, sub, keys, S, model, ex))
