@@ -10,7 +10,8 @@
 - episodes are ``vmap``-ed and the whole chunk is ``jit``-compiled once per
   (configuration, plant, chunk size): large batches run in chunks of
   ``chunk_size`` (the last one padded), so memory stays bounded and nothing
-  recompiles between chunks;
+  recompiles between chunks; with ``EngineConfig.devices`` each chunk is
+  split over several local devices;
 - episode ``i`` uses the key ``fold_in(key, i)``, so its result does not
   depend on the batch or chunk it runs in.
 
@@ -35,7 +36,7 @@ from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
 
-__all__ = ["EngineConfig", "run_episodes", "episode_fn", "oracle_assignment", "stack_plants"]
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +50,16 @@ class EngineConfig:
     from the episode's own key. ``change_step > 0``: at that step the robot
     becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
     that the controller is not told about; ``reset_memory`` empties the KMF
-    controller's memory at the change (default: it keeps it).
+    controller's memory at the change (default: it keeps it). ``devices``:
+    spread every chunk's episodes over this many local devices (0: all of
+    them), each running the single-device program on its equal share at
+    once; the chunk is rounded up to a multiple of the device count.
+    Per-episode results do not depend on the device count, the chunk size
+    or the batch (episode keys come from the episode index; tested bit for
+    bit on a forced 4-device CPU). ``dtype``: the
+    controller's arithmetic (``"float64"`` needs JAX's x64 mode, which
+    ``experiment.run`` switches on for it; make the plant inside it too, so
+    that MJX computes in float64 as well).
     """
 
     chunk_size: int = 256
@@ -58,10 +68,16 @@ class EngineConfig:
     noise_rot: float = 0.0
     change_step: int = 0
     reset_memory: bool = False
+    devices: int = 1
+    dtype: str = "float32"
 
     def __post_init__(self):
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"engine.dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if int(self.chunk_size) < 1:
             raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
+        if int(self.devices) < 0:
+            raise ValueError(f"engine.devices must be >= 0 (0: every local device), got {self.devices}")
         if int(self.change_step) < 0:
             raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
         for k in ("noise_pos", "noise_rot"):
@@ -110,14 +126,14 @@ def _controller(config):
     """``(init(key, n, m, S), step(state, obs, targets, joints, model))`` for a controller config."""
     if _is_kmf(config):
         def init(key, n, m, S):
-            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None)
+            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None, dtype=S.dtype)
 
         def step(state, obs, targets, joints, model):
             return ctl.step(config, state, obs, targets)  # KMF sees poses only
         return init, step
     if isinstance(config, (baselines.BroydenConfig, baselines.DLSConfig)):
         def init(key, n, m, S):
-            return baselines.init(config, key, n, m, S)
+            return baselines.init(config, key, n, m, S, dtype=S.dtype)
 
         def step(state, obs, targets, joints, model):
             if isinstance(config, baselines.DLSConfig):
@@ -209,6 +225,15 @@ def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bo
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
+def episode_devices(devices: int) -> list:
+    """The local devices a chunk's episodes are spread over: the first ``devices`` (0: all)."""
+    local = jax.local_devices()
+    D = len(local) if int(devices) == 0 else int(devices)
+    if D > len(local):
+        raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
+    return local[:D]
+
+
 def stack_plants(plants) -> Plant:
     """One ``Plant`` whose arrays carry a leading episode axis: per-episode robot variants.
 
@@ -280,13 +305,21 @@ def run_episodes(
             f"tasks must have targets (B, {n}, 8) and start_q (B, {m}) for this plant, "
             f"got {tasks.targets.shape} and {tasks.start_q.shape}"
         )
+    dtype = jnp.dtype(engine.dtype)
+    if dtype == jnp.float64 and not jax.config.jax_enable_x64:
+        raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
+                         "(experiment runs do this) and make the plant there too")
+    tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype))
     if not _is_kmf(config) or config.discovery == "oracle":
         if S is None:
             raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
-        S = jnp.asarray(S, jnp.float32)
+        S = jnp.asarray(S, dtype)
     else:
-        S = jnp.zeros((n, m), jnp.float32)
+        S = jnp.zeros((n, m), dtype)
+    devices = episode_devices(engine.devices)
+    D = len(devices)
     chunk = min(int(engine.chunk_size), B)
+    chunk = -(-chunk // D) * D  # a multiple of the device count
     if plant_batched:
         sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
         if sizes != {B}:
@@ -306,28 +339,39 @@ def run_episodes(
         if shapes(plant_after) != shapes(plant):
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
     fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched), change)
-    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], jnp.float32)}
+    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype)}
     outs = []
     done = 0
+    per = chunk // D
     for start in range(0, B, chunk):
         stop = min(start + chunk, B)
         idx = np.arange(start, start + chunk)
         idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
-        # Slices go through host memory: inputs that are all uncommitted arrays give one
-        # compiled function whether the tasks came from a jit (committed) or not.
-        def take(tree):
-            return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx_clamped], tree)
-
-        sub = take(tasks)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
-        pl = take(plant) if plant_batched else plant
         t0 = time.perf_counter()
-        ex = dict(extra)
-        if change:
-            ex["after"] = take(plant_after) if plant_batched else plant_after
-            ex["change_step"] = jnp.int32(engine.change_step)
-            ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
-        res = jax.device_get(fn(pl, sub, keys, S, model, ex))
+        pending = []
+        # Several devices: each runs the single-device program on its slice of the chunk
+        # (dispatch is asynchronous, so they run at once), so per-episode results are the
+        # same as on one device. Slices go through host memory: inputs that are all
+        # uncommitted arrays give one compiled function whether the tasks came from a jit
+        # (committed) or not.
+        for d, dev in enumerate(devices):
+            part = idx_clamped[d * per:(d + 1) * per]
+
+            def put(tree, dev=dev):
+                return tree if D == 1 else jax.device_put(tree, dev)
+
+            def take(tree, part=part, put=put):
+                return put(jax.tree_util.tree_map(lambda x: np.asarray(x)[part], tree))
+
+            ex = dict(extra)
+            if change:
+                ex["after"] = take(plant_after) if plant_batched else plant_after
+                ex["change_step"] = jnp.int32(engine.change_step)
+                ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
+            pl = take(plant) if plant_batched else put(plant)
+            pending.append(fn(pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex)))
+        res = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *[jax.device_get(r) for r in pending])
         wall = time.perf_counter() - t0
         keep = stop - start
         res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)

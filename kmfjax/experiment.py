@@ -30,6 +30,7 @@ Output (in ``out_dir``):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
@@ -45,7 +46,7 @@ from omegaconf import DictConfig, OmegaConf
 from . import robots
 from .baselines import BroydenConfig, DLSConfig
 from .controller import KMFConfig
-from .engine import EngineConfig, oracle_assignment, run_episodes
+from .engine import EngineConfig, episode_devices, oracle_assignment, run_episodes
 from .paper import cell_stats, format_table, paper_table
 from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
@@ -53,7 +54,7 @@ from .results import episodes_frame, steps_frame
 from .schema import PAPER_RESULTS, ConfigError
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
-__all__ = ["Cell", "Plan", "plan", "run", "EPISODE_COLUMNS", "CONTROLLERS"]
+__all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "EPISODE_COLUMNS", "CONTROLLERS"]
 
 log = logging.getLogger("kmfjax")
 
@@ -159,7 +160,9 @@ def plan(cfg) -> Plan:
         _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
     engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace),
                    noise_pos=float(cfg.engine.noise_pos), noise_rot=float(cfg.engine.noise_rot),
-                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
+                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory),
+                   devices=int(cfg.engine.devices), dtype=str(cfg.engine.dtype))
+    _wrap("engine.devices", episode_devices, engine.devices)
     plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
 
     spec = {k: v for k, v in _container(cfg.robot).items() if v is not None}
@@ -242,7 +245,25 @@ def _atomic_write(path: Path, write) -> None:
     os.replace(tmp, path)
 
 
-def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
+@dataclasses.dataclass(frozen=True)
+class CellInputs:
+    """Everything one cell's episodes need: the plants, the tasks and the oracle assignment ``S (n, m)``.
+
+    ``plant_after``: the robot after a mid-episode change (or ``None``);
+    ``model``: the plant a model-based controller believes in (DLS only).
+    """
+
+    robot: object
+    plant: object
+    plant_after: object
+    model: object
+    tasks: object
+    target_id: np.ndarray
+    S: np.ndarray
+
+
+def cell_inputs(cfg, p: Plan, cell: Cell, key) -> CellInputs:
+    """Build one cell's plants and tasks (targets from ``fold_in(key, 0)``), as ``run`` does."""
     robot = p.robots[cell.arrangement]
     pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)
     plant = _wrap("plant", make_plant, robot, pcfg)
@@ -260,6 +281,15 @@ def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
     else:
         tasks = stack_tasks(named_task(final_plant, cell.task, start_q=home), E)
         target_id = np.zeros(E, int)
+    model = None
+    if isinstance(p.controller, DLSConfig):
+        model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
+    return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
+
+
+def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
+    c = cell_inputs(cfg, p, cell, key)
+    robot, tasks, target_id = c.robot, c.tasks, c.target_id
     last = [0]
 
     def progress(done, total):
@@ -267,11 +297,8 @@ def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
         last[0] = done
 
     t0 = time.perf_counter()
-    model = None
-    if isinstance(p.controller, DLSConfig):
-        model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
-    res = run_episodes(plant, tasks, p.controller, jax.random.fold_in(key, 1), S=oracle_assignment(robot, plant),
-                       engine=p.engine, progress=progress, model=model, plant_after=plant_after)
+    res = run_episodes(c.plant, tasks, p.controller, jax.random.fold_in(key, 1), S=c.S,
+                       engine=p.engine, progress=progress, model=c.model, plant_after=c.plant_after)
     wall = time.perf_counter() - t0
     meta = {"experiment": str(cfg.experiment), "scenario": str(cfg.scenario.name), "robot": robot.name, "controller": str(cfg.controller.name),
             "seed": int(cfg.seed), "cell": cell.index, "arrangement": cell.arrangement,
@@ -342,7 +369,8 @@ def run(cfg, out_dir) -> dict:
     log.info("%s: %d cell(s) x %d episodes, controller %s, robot %s, plant %s, on %s -> %s", cfg.experiment,
              len(p.cells), cfg.episodes, cfg.controller.name, cfg.robot.name, p.plant.mode, jax.default_backend(), out)
     eps, steps, walls = [], [], []
-    with _progress_bar(len(p.cells) * int(cfg.episodes), bool(cfg.progress)) as bar:
+    x64 = jax.enable_x64(True) if p.engine.dtype == "float64" else contextlib.nullcontext()
+    with x64, _progress_bar(len(p.cells) * int(cfg.episodes), bool(cfg.progress)) as bar:
         for cell in p.cells:
             bar.set_postfix_str(f"{cell.arrangement} dof={cell.dof} {cell.task}", refresh=False)
             ep, st, wall = _run_cell(cfg, p, cell, key, bar)

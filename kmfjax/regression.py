@@ -10,7 +10,8 @@ control points and episodes):
 1. start at ``w = 0`` (``dqlc`` of zero weights is the identity, so the start
    is "do nothing"), at a caller's warm start, at the linearised
    least-squares solution (``warm_start="linear"``), or at that solution
-   refined by a few projected Gauss-Newton steps on the exact residual
+   refined by a few box-constrained Gauss-Newton steps on the exact residual
+   (each a small box QP, solved by FISTA: ``box_qp``)
    (``"gauss_newton"``, the default: the problem is a small nonlinear least
    squares, and plain first-order descent is slow on its ill-conditioned
    instances);
@@ -39,19 +40,31 @@ import optax
 from .dq import dq_canonical, dq_dist_sq, dq_identity, dq_rel, dq_translation, dqlc, qcanonical, qlog
 from .dq._safe import as_float, safe_sqrt
 
-__all__ = ["RegressionConfig", "dqreg", "dqreg_fused", "linear_warm_start"]
+__all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "linear_warm_start"]
 
 
 @dataclasses.dataclass(frozen=True)
 class RegressionConfig:
     """Settings of the projected-gradient solver (hashable: a static jit argument).
 
-    Defaults (Adam, learning rate 0.1, 25 iterations after a Gauss-Newton
-    warm start of 3 steps) come from ``experiments/bench_regression.py``: on
+    Per-point defaults (Adam, learning rate 0.1, 25 iterations after a
+    Gauss-Newton warm start) come from ``experiments/bench_regression.py``: on
     200 random problems the float32 result was within 1.1e-4 of the float64
-    SLSQP optimum in every case, at 17 ms per 1,024 problems on 2 CPU cores;
-    a zero start still had gaps up to 3e-3 after 200 iterations and the
-    linear start alone up to 7e-4 after 50.
+    SLSQP optimum in every case; a zero start still had gaps up to 3e-3 after
+    200 iterations and the linear start alone up to 7e-4 after 50.
+
+    The fused defaults (3 box-constrained Gauss-Newton steps, 60 FISTA
+    iterations per box QP, then 40 Adam iterations at learning rate 0.01)
+    replaced 3 clipped Gauss-Newton steps + 100 Adam iterations at 0.1, which
+    took 97% of an engine step (``experiments/bench.py``, batch 256, 2 CPU
+    cores: 247 ms of 254 ms). On 40 controller-like fused problems whose
+    optimum lies on the box (memories from the robot's own motion; gaps
+    against SLSQP at ``ftol=1e-12``): old gap median 6.3e-3, max 3.2e-2; new
+    median 6.1e-4, max 4.1e-3. Fewer Adam iterations (5-25) left the fused
+    result up to 4.3e-4 worse than a per-point solution applied to all
+    points on near-identity problems (``tests/test_regression.py``); 40 at
+    0.01 never. The robustness experiment (512 episodes, CPU, chunk 512):
+    old 510/512, median 30 steps, 136 s; new 509/512, median 32, 74 s.
 
     Attributes:
       optimizer: ``"adam"`` or ``"sgd"`` (SGD with momentum).
@@ -60,16 +73,18 @@ class RegressionConfig:
         decay over ``iterations``); 1.0 keeps it constant.
       momentum: momentum of ``"sgd"`` (ignored by Adam).
       iterations: fixed number of PGD iterations (per-point ``dqreg``).
-      fused_iterations: PGD iterations of ``dqreg_fused``. Its sum of
-        distances is less smooth than a sum of squares: on 48 random
-        3-point problems, 25 iterations left it up to 2.5e-4 above the best
-        per-point solution applied to all points, 100 iterations never.
+      fused_iterations: PGD iterations of ``dqreg_fused`` after its start
+        (its sum of distances is less smooth than a sum of squares).
+      fused_learning_rate: initial step of those iterations.
       w_min, w_max: the box on every weight.
       warm_start: ``"zero"`` (start at ``w = 0``), ``"linear"`` (start at
         the box-clipped linearised least-squares solution) or
         ``"gauss_newton"`` (the linear start refined by ``gn_steps``
         projected Gauss-Newton steps on the exact residual).
       gn_steps: Gauss-Newton refinements of the ``"gauss_newton"`` start.
+      qp_iterations: FISTA iterations of the box-constrained quadratic
+        subproblem of the linear start and of every Gauss-Newton step
+        (``box_qp``); 0 clips the unconstrained solution to the box instead.
       ridge: Tikhonov term of the linear warm start (relative to the trace).
       fused_objective: ``"sum_dist"`` (Eq. 29) or ``"sum_sq"``.
       smoothing: ``delta`` of the smoothed distance in the fused objective.
@@ -80,7 +95,7 @@ class RegressionConfig:
     lr_decay: float = 0.01
     momentum: float = 0.9
     iterations: int = 25
-    fused_iterations: int = 100
+    fused_iterations: int = 40
     w_min: float = -2.0
     w_max: float = 2.0
     warm_start: Literal["zero", "linear", "gauss_newton"] = "gauss_newton"
@@ -88,6 +103,8 @@ class RegressionConfig:
     ridge: float = 1e-6
     fused_objective: Literal["sum_dist", "sum_sq"] = "sum_dist"
     smoothing: float = 1e-6
+    qp_iterations: int = 60
+    fused_learning_rate: float = 0.01
 
     def __post_init__(self):
         if self.optimizer not in ("adam", "sgd"):
@@ -98,6 +115,8 @@ class RegressionConfig:
             )
         if not int(self.gn_steps) >= 0:
             raise ValueError(f"regression.gn_steps must be >= 0, got {self.gn_steps}")
+        if not int(self.qp_iterations) >= 0:
+            raise ValueError(f"regression.qp_iterations must be >= 0, got {self.qp_iterations}")
         if self.fused_objective not in ("sum_dist", "sum_sq"):
             raise ValueError(
                 f"regression.fused_objective must be 'sum_dist' or 'sum_sq', got {self.fused_objective!r}"
@@ -108,6 +127,8 @@ class RegressionConfig:
             raise ValueError(f"regression.fused_iterations must be >= 1, got {self.fused_iterations}")
         if not self.learning_rate > 0:
             raise ValueError(f"regression.learning_rate must be > 0, got {self.learning_rate}")
+        if not self.fused_learning_rate > 0:
+            raise ValueError(f"regression.fused_learning_rate must be > 0, got {self.fused_learning_rate}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"regression.lr_decay must be in (0, 1], got {self.lr_decay}")
         if not self.w_min < self.w_max:
@@ -118,8 +139,8 @@ class RegressionConfig:
             )
 
 
-def _optimizer(config: RegressionConfig, iterations: int) -> optax.GradientTransformation:
-    lr = optax.cosine_decay_schedule(config.learning_rate, iterations, alpha=config.lr_decay)
+def _optimizer(config: RegressionConfig, iterations: int, learning_rate: float) -> optax.GradientTransformation:
+    lr = optax.cosine_decay_schedule(learning_rate, iterations, alpha=config.lr_decay)
     if config.optimizer == "adam":
         return optax.adam(lr)
     return optax.sgd(lr, momentum=config.momentum)
@@ -134,6 +155,45 @@ def _features(Q: jnp.ndarray) -> jnp.ndarray:
     """
     rot = qlog(qcanonical(Q[..., :4]))[..., 1:]
     return jnp.concatenate([rot, 0.5 * dq_translation(Q)], axis=-1)
+
+
+def box_qp(A: jnp.ndarray, c: jnp.ndarray, x0: jnp.ndarray, lo, hi, mask: jnp.ndarray, iterations: int = 40):
+    """``argmin 0.5 x^T A x - c^T x`` over the box ``[lo, hi]^k`` (masked entries 0), by FISTA.
+
+    ``A (k, k)`` symmetric positive semi-definite, ``c (k,)``, start ``x0 (k,)``.
+    The step is ``1 / L`` with ``L`` a power-iteration estimate of the largest
+    eigenvalue of ``A`` (times 1.2, so a slightly low estimate stays stable);
+    the best iterate is returned, so the result is never worse than the
+    projected start. Cheap: ``iterations`` matrix-vector products of size ``k``.
+    """
+    k = A.shape[-1]
+
+    def project(x):
+        return jnp.clip(x, lo, hi) * mask
+
+    def value(x):
+        return 0.5 * x @ (A @ x) - c @ x
+
+    def power(v, _):
+        v = A @ v
+        return v / jnp.maximum(jnp.linalg.norm(v), jnp.finfo(A.dtype).tiny), None
+
+    v, _ = jax.lax.scan(power, jnp.ones((k,), A.dtype) / jnp.sqrt(k), None, length=12)
+    L = 1.2 * jnp.maximum(v @ (A @ v), jnp.finfo(A.dtype).tiny)
+
+    def body(carry, _):
+        x, y, t, best, best_f = carry
+        x_new = project(y - (A @ y - c) / L)
+        t_new = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * t * t))
+        y = x_new + ((t - 1.0) / t_new) * (x_new - x)
+        f = value(x_new)
+        better = f < best_f
+        return (x_new, y, t_new, jnp.where(better, x_new, best), jnp.where(better, f, best_f)), None
+
+    x0 = project(x0)
+    one = jnp.ones((), A.dtype)
+    (_, _, _, best, _), _ = jax.lax.scan(body, (x0, x0, one, x0, value(x0)), None, length=iterations)
+    return best
 
 
 def linear_warm_start(d: jnp.ndarray, Q: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig) -> jnp.ndarray:
@@ -153,7 +213,11 @@ def linear_warm_start(d: jnp.ndarray, Q: jnp.ndarray, mask: jnp.ndarray, config:
     A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
     w = jnp.linalg.solve(A, b)
     w = jnp.where(jnp.isfinite(w), w, 0.0)
-    return optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+    w = optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+    if config.qp_iterations > 0:
+        # The box-constrained least squares, from the clipped solution.
+        w = box_qp(A, b, w, config.w_min, config.w_max, mask, config.qp_iterations)
+    return w
 
 
 def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
@@ -189,15 +253,24 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
     def step(w, _):
         pw = point_weights(w)
         r = _residual(D, Qs, pw, w)
-        J = jax.jacfwd(lambda x: _residual(D, Qs, pw, x))(w) * mask[None, :]
+        # Reverse mode: forward mode (jacfwd) rounded differently at different batch sizes on the
+        # CPU, so an episode's result depended on the batch it ran in.
+        J = jax.jacrev(lambda x: _residual(D, Qs, pw, x))(w) * mask[None, :]
         A = J.T @ J
         lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)
         A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
-        delta = jnp.linalg.solve(A, J.T @ r)
-        delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
-        w_new = optax.projections.projection_box(w - delta, config.w_min, config.w_max) * mask
-        # Keep a step only if it does not increase the objective.
-        return jnp.where(total(w_new) <= total(w), w_new, w), None
+        if config.qp_iterations > 0:
+            # The Gauss-Newton model on the box: min_x 1/2 |J (x - w) + r|^2, lo <= x <= hi.
+            w_new = box_qp(A, A @ w - J.T @ r, w, config.w_min, config.w_max, mask, config.qp_iterations)
+        else:
+            delta = jnp.linalg.solve(A, J.T @ r)
+            delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
+            w_new = optax.projections.projection_box(w - delta, config.w_min, config.w_max) * mask
+        w_new = jnp.where(jnp.all(jnp.isfinite(w_new)), w_new, w)
+        # Keep a step only if it does not increase the objective (else try half of it).
+        w_half = 0.5 * (w + w_new)
+        f, f_new, f_half = total(w), total(w_new), total(w_half)
+        return jnp.where(f_new <= jnp.minimum(f, f_half), w_new, jnp.where(f_half <= f, w_half, w)), None
 
     w, _ = jax.lax.scan(step, w, None, length=config.gn_steps)
     return w
@@ -214,9 +287,10 @@ def _start(D, Qs, weights, mask, config: RegressionConfig, irls: bool = False) -
     return w
 
 
-def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig, iterations: int):
+def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig, iterations: int,
+           learning_rate: float):
     """PGD with best-iterate tracking. ``objective: (k,) -> ()``."""
-    opt = _optimizer(config, iterations)
+    opt = _optimizer(config, iterations, learning_rate)
     value_and_grad = jax.value_and_grad(objective)
 
     def project(w):
@@ -279,7 +353,7 @@ def dqreg(d, Q, config: RegressionConfig = RegressionConfig(), mask=None, w0=Non
 
     if w0 is None:
         w0 = _start(d[None], Q[None], jnp.ones((1,), Q.dtype), mask, config)
-    w = _solve(objective, w0, mask, config, config.iterations)
+    w = _solve(objective, w0, mask, config, config.iterations, config.learning_rate)
     return w, safe_sqrt(objective(w))
 
 
@@ -324,5 +398,5 @@ def dqreg_fused(D, Qs, config: RegressionConfig = RegressionConfig(), point_mask
 
     if w0 is None:
         w0 = _start(D, Qs, pm, mask, config, irls=config.fused_objective == "sum_dist")
-    w = _solve(objective, w0, mask, config, config.fused_iterations)
+    w = _solve(objective, w0, mask, config, config.fused_iterations, config.fused_learning_rate)
     return w, jnp.sum(pm * safe_sqrt(per_point_sq(w)))

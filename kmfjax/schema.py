@@ -136,12 +136,16 @@ class TaskSchema:
 
 @dataclasses.dataclass
 class EngineSchema:
-    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; tracker noise."""
+    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; tracker noise;
+    ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
+    ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included)."""
 
     chunk_size: int = 256
     trace: bool = False
     noise_pos: float = 0.0
     noise_rot: float = 0.0
+    devices: int = 1
+    dtype: str = "float32"
 
 
 @dataclasses.dataclass

@@ -1,34 +1,22 @@
 """Float64 NumPy references and random generators for the DQ tests.
 
-Written independently of ``kmfjax.dq``: plain transcriptions of the paper's
-equations, used as oracles beside pytransform3d and SciPy.
+The DQ operations live in ``kmfjax.reference.dq`` (written independently of
+``kmfjax.dq``: plain transcriptions of the paper's equations, no JAX), which
+the sequential reference controller also runs on; this module adds random
+inputs, a DH chain and an SLSQP regression oracle.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-
-def qmul(p, q):
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
+from kmfjax.reference.dq import dq_dist, dq_rel, dqlc, pose_dq, pure, qconj, qmul, qpow_unit, translation  # noqa: F401
 
 
-def qconj(q):
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def pure(v):
-    return np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
+
+
 
 
 def random_quat(rng, n):
@@ -53,30 +41,12 @@ def near_identity_pose(rng, n, angle=0.05, trans=0.02):
     return pose_dq(t, r)
 
 
-def pose_dq(t, r):
-    """Eq. 8: ``r + eps/2 t r``."""
-    return np.concatenate([r, 0.5 * qmul(pure(t), r)], axis=-1)
 
 
-def translation(dq):
-    return 2.0 * qmul(dq[..., 4:], qconj(dq[..., :4]))[..., 1:]
 
 
-def dq_rel(p, q):
-    """Paper Eq. 11, world-frame translation difference, renormalised rotation."""
-    r = qmul(qconj(p[..., :4]), q[..., :4])
-    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
-    t = translation(q) - translation(p)
-    return np.concatenate([r, 0.5 * qmul(pure(t), r)], axis=-1)
 
 
-def dq_dist(p, q):
-    """Paper Eq. 12 with the sign of the relative DQ made scalar-positive."""
-    rel = dq_rel(p, q)
-    rel = np.where(rel[..., :1] < 0, -rel, rel)
-    null = np.zeros(8)
-    null[0] = 1.0
-    return np.linalg.norm(null - rel, axis=-1)
 
 
 def same_up_to_sign(a, b, atol):
@@ -114,26 +84,8 @@ def dh_chain(q, a=0.05, alpha=None, d=None):
 CONTINUUM9_ALPHA = np.array([1, 1, -1, 1, -1, 1, -1, 1, 0]) * np.pi / 2
 
 
-def qpow_unit(r, w):
-    """Power of unit quaternions by axis-angle: ``(cos(w a), sin(w a) axis)``, ``a = acos(s)``."""
-    r = np.where(r[..., :1] < 0, -r, r)
-    s = np.clip(r[..., 0], -1.0, 1.0)
-    v = r[..., 1:]
-    n = np.linalg.norm(v, axis=-1)
-    half = np.arctan2(n, s)
-    axis = np.where(n[..., None] > 1e-300, v / np.maximum(n, 1e-300)[..., None], 0.0)
-    wh = np.asarray(w) * half
-    return np.concatenate([np.cos(wh)[..., None], np.sin(wh)[..., None] * axis], axis=-1)
 
 
-def dqlc(Q, w):
-    """Eq. 16 in float64 NumPy: ``prod r_i^{w_i} + eps/2 (sum w_i t_i) prod``. ``Q (k, 8), w (k,)``."""
-    rw = qpow_unit(Q[:, :4], w)
-    rot = rw[0]
-    for j in range(1, len(rw)):
-        rot = qmul(rot, rw[j])
-    t = (np.asarray(w)[:, None] * translation(Q)).sum(0)
-    return pose_dq(t[None], rot[None])[0]
 
 
 def slsqp_dqreg(d, Q, lo, hi, mask=None, starts=(None,)):

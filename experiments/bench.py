@@ -1,0 +1,251 @@
+"""The engine's speed, measured side by side with a sequential reference, in one run.
+
+    python experiments/bench.py                          # CPU default: batches 1..1024, 8 reference episodes
+    python experiments/bench.py --batches 1,16,256,1024,4096,16384 --reference 16   # on a GPU
+    python experiments/bench.py --quick                  # tiny smoke run (the test suite)
+    python experiments/bench.py --robustness             # also: the full robustness experiment, timed
+
+The workload is the robustness experiment's (continuum9, 3 control points at
+links 3, 6, 9, random targets, budget 150, the default KMF controller). Tables:
+
+1. **Batch sweep** for the kinematic and the dynamic plant: for each batch
+   size B (one chunk of B episodes), the first call's wall time minus the
+   second's (compilation), the second call's episodes/s and controller
+   steps/s (commands actually sent; every episode runs ``budget + 1``
+   iterations in the scan, frozen once done), and peak memory (the device's
+   peak bytes in use on a GPU; the process's peak RSS on the CPU, which
+   only grows, so batches run smallest first).
+2. **Reference**: ``kmfjax.reference`` (NumPy + SciPy SLSQP + C MuJoCo, one
+   episode at a time) on the first R of the same targets; the speed-up
+   = engine episodes/s at the best batch / reference episodes/s.
+3. **One engine step split** at batch ``--split-batch`` (default 1,024, capped
+   at the largest batch): the fused regression, the neighbour search and
+   the plant (actuate + observe), each jit-compiled and vmapped alone on
+   representative inputs (memories filled from the robot's own motion), and
+   the engine's full step (chunk time / iterations); bookkeeping = full -
+   the three; overhead ratio = full / (regression + plant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import kmfjax  # noqa: F401  (sets the CPU XLA flags before JAX starts)
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from kmfjax import reference
+from kmfjax.dq import dq_dist, dq_rel, sclerp
+from kmfjax.engine import EngineConfig, n_iterations, run_episodes
+from kmfjax.experiment import cell_inputs, plan
+from kmfjax.memory import Memory, nearest_fused
+from kmfjax.plant import actuate, observe, poses_at, reset
+from kmfjax.regression import dqreg_fused
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"cpu ({platform.processor() or platform.machine()}, {jax.local_device_count()} device(s))"
+    return f"{d.platform} {getattr(d, 'device_kind', '')}".strip()
+
+
+def peak_memory_mb() -> float:
+    """Peak bytes in use on the first device (GPU), else the process's peak RSS, in MB."""
+    stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
+    if stats and "peak_bytes_in_use" in stats:
+        return stats["peak_bytes_in_use"] / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def workload(overrides, episodes: int):
+    """The robustness experiment's controller, plant and ``episodes`` tasks: ``(cfg, plan, inputs, key)``."""
+    cfg = kmfjax.compose(["experiment=robustness", f"episodes={episodes}", "progress=false", *overrides])
+    p = plan(cfg)
+    key = jax.random.key(int(cfg.seed))
+    return cfg, p, cell_inputs(cfg, p, p.cells[0], key), jax.random.fold_in(key, 1)
+
+
+def _take(tasks, B):
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:B], tasks)
+
+
+def time_batch(p, c, key, B: int) -> dict:
+    """Compile + run, then run again, one chunk of ``B`` episodes."""
+    tasks = _take(c.tasks, B)
+    engine = dataclasses.replace(p.engine, chunk_size=B)
+    t0 = time.perf_counter()
+    run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine)
+    wall = time.perf_counter() - t0
+    T = n_iterations(p.controller, c.plant.n_joints)
+    return {
+        "batch": B,
+        "compile_s": max(first - wall, 0.0),
+        "run_s": wall,
+        "episodes/s": B / wall,
+        "steps/s": float(np.sum(res["steps"])) / wall,
+        "iterations/s": B * T / wall,
+        "success": float(np.mean(res["success"])),
+        "peak_MB": peak_memory_mb(),
+    }
+
+
+def _timed(fn, *args, repeats: int = 5) -> float:
+    """Median seconds of ``fn(*args)`` after a compiling call."""
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
+    """Seconds per engine step of each part at batch ``B`` (see the module doc)."""
+    cfg = p.controller
+    plant, m, n, C = c.plant, c.plant.n_joints, c.plant.n_points, int(cfg.capacity)
+    k1, k2, k3, k4 = jax.random.split(jax.random.fold_in(key, 0xBE), 4)
+    many = jax.jit(jax.vmap(jax.vmap(lambda q: poses_at(plant, q))))
+    q0 = jax.random.uniform(k1, (B, m), minval=-0.4, maxval=0.4)
+    qc = q0[:, None] + 0.05 * jax.random.normal(k2, (B, C, m))
+    act = jax.random.uniform(k3, (B, C, m), minval=-cfg.tau, maxval=cfg.tau)
+    pose = many(qc)
+    mem = Memory(pose=pose, disp=dq_rel(pose, many(qc + act)), act=act,
+                 valid=jnp.ones((B, C), bool), head=jnp.zeros((B,), jnp.int32))
+    obs = many(q0[:, None])[:, 0]
+    targets = many((q0 + jax.random.uniform(k4, (B, m), minval=-0.3, maxval=0.3))[:, None])[:, 0]
+
+    def search(mem, obs):
+        idx, mask = nearest_fused(mem, obs, cfg.k)
+        return jnp.swapaxes(mem.disp[idx], 0, 1), mem.act[idx], mask
+
+    search_b = jax.jit(jax.vmap(search))
+    psi, _, mask = search_b(mem, obs)
+    dist = dq_dist(obs, targets)
+    desired = dq_rel(obs, sclerp(obs, targets, jnp.minimum(1.0, cfg.step_size / dist)))
+    regress = jax.jit(jax.vmap(lambda D, Q, mk: dqreg_fused(D, Q, cfg.regression, mask=mk)[0]))
+    states = jax.vmap(lambda q: reset(plant, q))(q0)
+    b = jax.random.uniform(k4, (B, m), minval=-cfg.tau, maxval=cfg.tau)
+    step_plant = jax.jit(jax.vmap(lambda s, b: observe(plant, actuate(plant, s, b))))
+    t_reg = _timed(regress, desired, psi, mask)
+    t_search = _timed(search_b, mem, obs)
+    t_plant = _timed(step_plant, states, b)
+    book = full_step_s - t_reg - t_search - t_plant
+    rows = [("regression (fused, Eq. 29)", t_reg), ("neighbour search", t_search), ("plant (actuate + observe)", t_plant),
+            ("bookkeeping (the rest)", book), ("full engine step", full_step_s)]
+    df = pd.DataFrame(rows, columns=["part", "ms/step"])
+    df["ms/step"] *= 1e3
+    df["share"] = df["ms/step"] / (full_step_s * 1e3)
+    df.attrs["overhead"] = full_step_s / (t_reg + t_plant)
+    return df
+
+
+def robustness_run(chunk: int) -> float:
+    """``kmfjax experiment=robustness`` (1,000 episodes) in a fresh process; prints and returns its wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", "progress=false",
+               f"engine.chunk_size={chunk}", f"hydra.run.dir={tmp}"]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        summary = json.loads((Path(tmp) / "summary.json").read_text())
+    print(f"Robustness experiment ({' '.join(cmd[2:-1])}), a fresh process: {wall:.1f} s wall including "
+          f"start-up and compilation; success {summary['success_rate']:.3f}", flush=True)
+    return wall
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", default="1,16,256,1024", help="comma-separated batch sizes")
+    ap.add_argument("--plants", default="kinematic,dynamic", help="plant configs to sweep")
+    ap.add_argument("--dynamic-batches", help="batch sizes for the non-kinematic plants (default: --batches)")
+    ap.add_argument("--reference", type=int, default=8, help="episodes of the sequential reference (0: skip)")
+    ap.add_argument("--split-batch", type=int, default=1024)
+    ap.add_argument("--robustness", action="store_true", help="also time the full robustness experiment (1,000 episodes)")
+    ap.add_argument("--robustness-chunk", type=int, default=1000, help="engine.chunk_size of that run")
+    ap.add_argument("--quick", action="store_true", help="kinematic batch 2, budget 20, 1 reference episode")
+    ap.add_argument("--out", help="write the tables as CSV with this prefix")
+    args = ap.parse_args(argv)
+    batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
+    plants = ["kinematic"] if args.quick else args.plants.split(",")
+    if min(batches) < 1:
+        ap.error("--batches must be >= 1")
+    extra = ["budget=20"] if args.quick else []
+    print(f"device: {device_name()}; jax {jax.__version__}")
+
+    if args.robustness:  # first, in a fresh process, before anything here is compiled
+        robustness_run(args.robustness_chunk)
+
+    rows, best = [], {}
+
+    other = batches if args.quick or not args.dynamic_batches else [int(b) for b in args.dynamic_batches.split(",")]
+
+    def sweep_plant(plant):
+        sizes = batches if plant == "kinematic" else other
+        cfg, p, c, key = workload([f"plant={plant}", *extra], max(sizes))
+        for B in sizes:
+            r = {"plant": plant, **time_batch(p, c, key, B)}
+            rows.append(r)
+            print(f"  {plant:9s} batch {B:6d}: {r['episodes/s']:9.1f} episodes/s, {r['steps/s']:10.1f} steps/s, "
+                  f"compile {r['compile_s']:.1f} s, peak {r['peak_MB']:.0f} MB", flush=True)
+            if args.out:
+                pd.DataFrame(rows).to_csv(f"{args.out}_sweep.csv", index=False)
+        best[plant] = max((r for r in rows if r["plant"] == plant), key=lambda r: r["episodes/s"])
+
+    # The kinematic plant first: the reference and the step split compare with it.
+    ordered = sorted(plants, key=lambda x: x != "kinematic")
+    sweep_plant(ordered[0])
+    cfg, p, c, key = workload(["plant=kinematic", *extra], max(batches))
+    R = 1 if args.quick else args.reference
+    if R > 0:
+        tasks = _take(c.tasks, R)
+        t0 = time.perf_counter()
+        ref = reference.run_episodes(c.robot, tasks, c.S, p.controller, seed=int(cfg.seed))
+        wall = time.perf_counter() - t0
+        print(f"\nReference (NumPy + SciPy SLSQP + C MuJoCo, sequential) on the first {R} targets:")
+        print(f"  {R / wall:.4g} episodes/s, {ref['steps'].sum() / wall:.4g} controller steps/s, "
+              f"success {ref['success'].mean():.3f}, median steps {np.median(ref['steps']):.0f}")
+        if "kinematic" in best:
+            eng = best["kinematic"]
+            print(f"  engine (kinematic, batch {eng['batch']}): {eng['episodes/s']:.4g} episodes/s = "
+                  f"{eng['episodes/s'] / (R / wall):.4g} x the reference's episode throughput", flush=True)
+
+    B = min(args.split_batch, max(batches))
+    full = next((r for r in rows if r["plant"] == "kinematic" and r["batch"] == B), None)
+    if full is None:
+        full = {"plant": "kinematic", **time_batch(p, c, key, B)}
+    T = n_iterations(p.controller, c.plant.n_joints)
+    split = step_split(p, c, key, B, full["run_s"] / T)
+    with pd.option_context("display.float_format", "{:.4g}".format):
+        print(f"\nOne engine step at batch {B} (kinematic plant), per step of the whole batch:")
+        print(split.to_string(index=False))
+    print(f"  engine overhead ratio = full step / (regression + plant) = {split.attrs['overhead']:.3g}", flush=True)
+    if args.out:
+        split.to_csv(f"{args.out}_split.csv", index=False)
+
+    for plant in ordered[1:]:
+        sweep_plant(plant)
+    sweep = pd.DataFrame(rows)
+    with pd.option_context("display.width", 200, "display.max_columns", 20, "display.float_format", "{:.4g}".format):
+        print("\nBatch sweep (one chunk of B episodes; compile = first call - second call):")
+        print(sweep.to_string(index=False))
+    return sweep, split
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Episodes sharded over several devices give the single-device results (forced 4-device CPU)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from kmfjax.engine import EngineConfig, episode_devices
+
+# One subprocess (XLA reads the device count once, at start-up): the robustness workload
+# at a small size on 1 device (chunk 10, and chunk 2) and on 4 devices (chunk 6, rounded
+# up to 8 = 2 per device, and chunk 32 -> 12 = 3 per device, padded), per-episode arrays.
+SCRIPT = textwrap.dedent(
+    """
+    import dataclasses, json, sys
+    import kmfjax, jax, numpy as np
+    from kmfjax.engine import run_episodes
+    from kmfjax.experiment import cell_inputs, plan
+    assert jax.local_device_count() == 4, jax.devices()
+    cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=25", "progress=false"])
+    p = plan(cfg)
+    key = jax.random.key(int(cfg.seed))
+    c = cell_inputs(cfg, p, p.cells[0], key)
+    out = {}
+    for name, devices, chunk in (("one", 1, 10), ("one_by_2", 1, 2), ("four", 4, 6), ("four_by_8", 4, 32)):
+        engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
+        res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
+        out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
+    print('RESULT ' + json.dumps(out))
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def sharded_runs():
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    env["JAX_PLATFORMS"] = "cpu"
+    proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = [x for x in proc.stdout.splitlines() if x.startswith('RESULT ')]
+    assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads(line[-1][len('RESULT '):])
+
+
+def test_four_devices_give_the_single_device_results(sharded_runs):
+    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 or 3 episodes each."""
+    one = sharded_runs["one"]
+    assert len(one["steps"]) == 10
+    for other in ("one_by_2", "four", "four_by_8"):
+        for k in one:
+            np.testing.assert_array_equal(np.asarray(sharded_runs[other][k]), np.asarray(one[k]), err_msg=f"{other}: {k}")
+    # The check is not vacuous: the episodes did different things.
+    assert len({tuple(np.round(q, 3)) for q in one["final_q"]}) == 10 and 0 < sum(one["success"]) < 10
+
+
+def test_device_count_is_validated():
+    with pytest.raises(ValueError, match="engine.devices must be >= 0"):
+        EngineConfig(devices=-1)
+    with pytest.raises(ValueError, match=r"engine.devices=64: only \d+ local device"):
+        episode_devices(64)
+    assert len(episode_devices(1)) == 1 and episode_devices(0) == episode_devices(len(episode_devices(0)))
