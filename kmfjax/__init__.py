@@ -33,6 +33,8 @@ _LAZY = {
     "results": ("kmfjax.results", None),
     "paper": ("kmfjax.paper", None),
     "stats": ("kmfjax.stats", None),
+    "baselines": ("kmfjax.baselines", None),
+    "reference": ("kmfjax.reference", None),
 }
 
 
