@@ -199,7 +199,10 @@ def test_kmf_memory_survives_a_change_unless_reset():
     assert np.all(kept["memory_size"] == kept["steps"])  # every command's result, none lost at the change
     running = (kept["steps"] > 13) & (wiped["steps"] > 13)
     assert running.any()
-    assert np.all(wiped["memory_size"][running] < kept["memory_size"][running])
+    # Wiped at the change step: only what came after (the command sent just before the
+    # change is recorded after the wipe) is in the memory.
+    after_change = np.minimum(kcfg.capacity, wiped["steps"] - keng.change_step + 1)
+    np.testing.assert_array_equal(wiped["memory_size"][running], after_change[running])
 
 
 def test_noise_and_gravity_really_change_the_plant():

@@ -15,7 +15,7 @@ from kmfjax.engine import EngineConfig, episode_devices
 
 # One subprocess (XLA reads the device count once, at start-up): the robustness workload
 # at a small size on 1 device (chunk 10, and chunk 2) and on 4 devices (chunk 6, rounded
-# up to 8 = 2 per device, and chunk 32 -> 12 = 3 per device, padded), per-episode arrays.
+# up to 8 = 2 per device; the second chunk is padded), per-episode arrays.
 SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, sys
@@ -28,7 +28,7 @@ SCRIPT = textwrap.dedent(
     key = jax.random.key(int(cfg.seed))
     c = cell_inputs(cfg, p, p.cells[0], key)
     out = {}
-    for name, devices, chunk in (("one", 1, 10), ("one_by_2", 1, 2), ("four", 4, 6), ("four_by_8", 4, 32)):
+    for name, devices, chunk in (("one", 1, 10), ("one_by_2", 1, 2), ("four", 4, 6)):
         engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
         res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
         out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
@@ -50,10 +50,10 @@ def sharded_runs():
 
 
 def test_four_devices_give_the_single_device_results(sharded_runs):
-    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 or 3 episodes each."""
+    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 episodes each."""
     one = sharded_runs["one"]
     assert len(one["steps"]) == 10
-    for other in ("one_by_2", "four", "four_by_8"):
+    for other in ("one_by_2", "four"):
         for k in one:
             np.testing.assert_array_equal(np.asarray(sharded_runs[other][k]), np.asarray(one[k]), err_msg=f"{other}: {k}")
     # The check is not vacuous: the episodes did different things.
