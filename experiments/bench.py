@@ -47,7 +47,7 @@ import pandas as pd
 
 from kmfjax import reference
 from kmfjax.dq import dq_dist, dq_rel, sclerp
-from kmfjax.engine import EngineConfig, n_iterations, run_episodes
+from kmfjax.engine import n_iterations, run_episodes
 from kmfjax.experiment import cell_inputs, plan
 from kmfjax.memory import Memory, nearest_fused
 from kmfjax.plant import actuate, observe, poses_at, reset
