@@ -35,7 +35,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from .controller import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL
+from .controller import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
 
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
@@ -55,12 +55,7 @@ class _StepConfig:
         def bad(key, msg):
             raise ValueError(f"controller.{key} {msg}")
 
-        if not self.sigma > 0:
-            bad("sigma", f"must be > 0, got {self.sigma}")
-        if int(self.budget) < 1:
-            bad("budget", f"must be >= 1, got {self.budget}")
-        if not self.step_size > 0:
-            bad("step_size", f"must be > 0, got {self.step_size}")
+        check_episode_settings(self)
         if not self.damping >= 0:
             bad("damping", f"must be >= 0, got {self.damping}")
         if not self.max_joint_step > 0:

@@ -70,6 +70,17 @@ REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER = 0, 1, 2, 3
 REASONS = ("none", "budget", "numerical", "tracker")
 
 
+def check_episode_settings(cfg) -> None:
+    """Raise ``ValueError`` naming the key unless ``cfg.sigma > 0``, ``cfg.budget >= 1`` and ``cfg.step_size > 0``
+    (the settings every controller shares)."""
+    if not cfg.sigma > 0:
+        raise ValueError(f"controller.sigma must be > 0, got {cfg.sigma}")
+    if int(cfg.budget) < 1:
+        raise ValueError(f"controller.budget must be >= 1, got {cfg.budget}")
+    if not cfg.step_size > 0:
+        raise ValueError(f"controller.step_size must be > 0, got {cfg.step_size}")
+
+
 @dataclasses.dataclass(frozen=True)
 class KMFConfig:
     """Controller settings (hashable: a static argument of the compiled episode).
@@ -119,12 +130,7 @@ class KMFConfig:
             bad("capacity", f"must be >= 1, got {self.capacity}")
         if int(self.k) > int(self.capacity):
             bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
-        if not self.sigma > 0:
-            bad("sigma", f"must be > 0, got {self.sigma}")
-        if int(self.budget) < 1:
-            bad("budget", f"must be >= 1, got {self.budget}")
-        if not self.step_size > 0:
-            bad("step_size", f"must be > 0, got {self.step_size}")
+        check_episode_settings(self)
         if not self.tau >= 0:
             bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
         if int(self.n_explore) < 0:

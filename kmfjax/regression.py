@@ -250,7 +250,8 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
         d2 = dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], k))))
         return jnp.sum(weights * (jnp.sqrt(d2 + floor**2) if irls else d2))
 
-    def step(w, _):
+    def step(carry, _):
+        w, f = carry  # f = total(w), carried from the step before
         pw = point_weights(w)
         r = _residual(D, Qs, pw, w)
         # Reverse mode: forward mode (jacfwd) rounded differently at different batch sizes on the
@@ -269,10 +270,12 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
         w_new = jnp.where(jnp.all(jnp.isfinite(w_new)), w_new, w)
         # Keep a step only if it does not increase the objective (else try half of it).
         w_half = 0.5 * (w + w_new)
-        f, f_new, f_half = total(w), total(w_new), total(w_half)
-        return jnp.where(f_new <= jnp.minimum(f, f_half), w_new, jnp.where(f_half <= f, w_half, w)), None
+        f_new, f_half = total(w_new), total(w_half)
+        take_new, take_half = f_new <= jnp.minimum(f, f_half), f_half <= f
+        w = jnp.where(take_new, w_new, jnp.where(take_half, w_half, w))
+        return (w, jnp.where(take_new, f_new, jnp.where(take_half, f_half, f))), None
 
-    w, _ = jax.lax.scan(step, w, None, length=config.gn_steps)
+    (w, _), _ = jax.lax.scan(step, (w, total(w)), None, length=config.gn_steps)
     return w
 
 
