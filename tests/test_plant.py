@@ -165,3 +165,16 @@ def test_xla_flags_added_but_never_override_the_user():
     assert got.startswith(mine) and "--xla_cpu_use_fusion_emitters=false" not in got
     assert "--xla_cpu_enable_concurrency_optimized_scheduler=false" in got
     assert _flags_in_subprocess({"KMFJAX_XLA_FLAGS": "0"}) == ""
+
+
+def test_xla_flags_only_for_the_jaxlib_versions_that_have_them(monkeypatch):
+    from kmfjax import _xla_flags
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.delenv("KMFJAX_XLA_FLAGS", raising=False)
+    monkeypatch.setattr(_xla_flags, "_backends_started", lambda: False)
+    # jaxlib 0.11 aborts on --xla_cpu_use_fusion_emitters: nothing is added there.
+    assert _xla_flags.configure((0, 11)) == [] and "XLA_FLAGS" not in os.environ
+    assert _xla_flags.configure((0, 10)) == list(_xla_flags.CPU_FLAGS)
+    assert os.environ["XLA_FLAGS"] == " ".join(_xla_flags.CPU_FLAGS)
+    assert _xla_flags.jaxlib_version() == tuple(int(x) for x in jax.__version__.split(".")[:2])
