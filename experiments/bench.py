@@ -4,6 +4,7 @@
     python experiments/bench.py --batches 1,16,256,1024,4096,16384 --reference 16   # on a GPU
     python experiments/bench.py --quick                  # tiny smoke run (the test suite)
     python experiments/bench.py --robustness             # also: the full robustness experiment, timed
+    python experiments/bench.py --memory 1000,10000      # also: peak RSS of runs of 1,000 and 10,000 episodes
 
 The workload is the robustness experiment's (continuum9, 3 control points at
 links 3, 6, 9, random targets, budget 150, the default KMF controller). Tables:
@@ -31,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -155,18 +157,25 @@ def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
     return df
 
 
-def robustness_run(chunk: int) -> float:
-    """``kmfjax experiment=robustness`` (1,000 episodes) in a fresh process; prints and returns its wall time."""
+def robustness_run(chunk: int, episodes: int = 1000, extra=()) -> tuple[float, float]:
+    """``kmfjax experiment=robustness`` in a fresh process: prints and returns ``(wall s, peak RSS MB)``."""
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", "progress=false",
-               f"engine.chunk_size={chunk}", f"hydra.run.dir={tmp}"]
+        cmd = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", "progress=false", f"episodes={episodes}",
+               f"engine.chunk_size={chunk}", *extra, f"hydra.run.dir={tmp}"]
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
+        err = proc.stderr.read().decode(errors="replace")
+        proc.stderr.close()
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed:\n{err[-3000:]}")
         summary = json.loads((Path(tmp) / "summary.json").read_text())
-    print(f"Robustness experiment ({' '.join(cmd[2:-1])}), a fresh process: {wall:.1f} s wall including "
-          f"start-up and compilation; success {summary['success_rate']:.3f}", flush=True)
-    return wall
+    rss = usage.ru_maxrss / 1024  # kB on Linux
+    print(f"Robustness experiment ({' '.join(cmd[3:-1])}), a fresh process: {wall:.1f} s wall including "
+          f"start-up and compilation (episodes: {summary['wall_s']:.1f} s, the first chunk's compilation included), "
+          f"peak RSS {rss:.0f} MB; success {summary['success_rate']:.3f}", flush=True)
+    return wall, rss
 
 
 def main(argv=None):
@@ -175,21 +184,36 @@ def main(argv=None):
     ap.add_argument("--plants", default="kinematic,dynamic", help="plant configs to sweep")
     ap.add_argument("--dynamic-batches", help="batch sizes for the non-kinematic plants (default: --batches)")
     ap.add_argument("--reference", type=int, default=8, help="episodes of the sequential reference (0: skip)")
-    ap.add_argument("--split-batch", type=int, default=1024)
+    ap.add_argument("--split-batch", type=int, default=1024, help="batch of the step split (0: skip it)")
     ap.add_argument("--robustness", action="store_true", help="also time the full robustness experiment (1,000 episodes)")
     ap.add_argument("--robustness-chunk", type=int, default=1000, help="engine.chunk_size of that run")
-    ap.add_argument("--quick", action="store_true", help="kinematic batch 2, budget 20, 1 reference episode")
+    ap.add_argument("--memory", help="comma-separated episode counts: peak RSS of a robustness run of each "
+                    "(chunks of --robustness-chunk), e.g. 1000,10000")
+    ap.add_argument("--memory-budget", type=int, help="step budget of those runs (default: the experiment's 150)")
+    ap.add_argument("--quick", action="store_true", help="kinematic batch 2, budget 30, 1 reference episode")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
     batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
     plants = ["kinematic"] if args.quick else args.plants.split(",")
     if min(batches) < 1:
         ap.error("--batches must be >= 1")
-    extra = ["budget=20"] if args.quick else []
+    if args.split_batch < 0 or args.reference < 0:
+        ap.error("--split-batch and --reference must be >= 0")
+    # --quick: the test suite's smoke size (budget 30, chunk 2, traced), whose compiled program
+    # the suite's other runs share through the compilation cache.
+    extra = ["budget=30", "engine.trace=true"] if args.quick else []
     print(f"device: {device_name()}; jax {jax.__version__}")
 
     if args.robustness:  # first, in a fresh process, before anything here is compiled
         robustness_run(args.robustness_chunk)
+    if args.memory:
+        small = [f"budget={args.memory_budget}"] if args.memory_budget else []
+        mem = [(int(n), *robustness_run(args.robustness_chunk, int(n), small)) for n in args.memory.split(",")]
+        mem = pd.DataFrame(mem, columns=["episodes", "wall_s", "peak_rss_MB"])
+        print(f"\nPeak RSS by run size (chunks of {args.robustness_chunk} episodes):")
+        print(mem.to_string(index=False, float_format="{:.1f}".format), flush=True)
+        if args.out:
+            mem.to_csv(f"{args.out}_memory.csv", index=False)
 
     rows, best = [], {}
 
@@ -206,11 +230,12 @@ def main(argv=None):
             if args.out:
                 pd.DataFrame(rows).to_csv(f"{args.out}_sweep.csv", index=False)
         best[plant] = max((r for r in rows if r["plant"] == plant), key=lambda r: r["episodes/s"])
+        return cfg, p, c, key
 
     # The kinematic plant first: the reference and the step split compare with it.
     ordered = sorted(plants, key=lambda x: x != "kinematic")
-    sweep_plant(ordered[0])
-    cfg, p, c, key = workload(["plant=kinematic", *extra], max(batches))
+    first = sweep_plant(ordered[0])
+    cfg, p, c, key = first if ordered[0] == "kinematic" else workload(["plant=kinematic", *extra], max(batches))
     R = 1 if args.quick else args.reference
     if R > 0:
         tasks = _take(c.tasks, R)
@@ -225,18 +250,20 @@ def main(argv=None):
             print(f"  engine (kinematic, batch {eng['batch']}): {eng['episodes/s']:.4g} episodes/s = "
                   f"{eng['episodes/s'] / (R / wall):.4g} x the reference's episode throughput", flush=True)
 
-    B = min(args.split_batch, max(batches))
-    full = next((r for r in rows if r["plant"] == "kinematic" and r["batch"] == B), None)
-    if full is None:
-        full = {"plant": "kinematic", **time_batch(p, c, key, B)}
-    T = n_iterations(p.controller, c.plant.n_joints)
-    split = step_split(p, c, key, B, full["run_s"] / T)
-    with pd.option_context("display.float_format", "{:.4g}".format):
-        print(f"\nOne engine step at batch {B} (kinematic plant), per step of the whole batch:")
-        print(split.to_string(index=False))
-    print(f"  engine overhead ratio = full step / (regression + plant) = {split.attrs['overhead']:.3g}", flush=True)
-    if args.out:
-        split.to_csv(f"{args.out}_split.csv", index=False)
+    split = None
+    if args.split_batch > 0:
+        B = min(args.split_batch, max(batches))
+        full = next((r for r in rows if r["plant"] == "kinematic" and r["batch"] == B), None)
+        if full is None:
+            full = {"plant": "kinematic", **time_batch(p, c, key, B)}
+        T = n_iterations(p.controller, c.plant.n_joints)
+        split = step_split(p, c, key, B, full["run_s"] / T)
+        with pd.option_context("display.float_format", "{:.4g}".format):
+            print(f"\nOne engine step at batch {B} (kinematic plant), per step of the whole batch:")
+            print(split.to_string(index=False))
+        print(f"  engine overhead ratio = full step / (regression + plant) = {split.attrs['overhead']:.3g}", flush=True)
+        if args.out:
+            split.to_csv(f"{args.out}_split.csv", index=False)
 
     for plant in ordered[1:]:
         sweep_plant(plant)
