@@ -21,6 +21,7 @@ by the engine for traces only.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import time
@@ -36,7 +37,8 @@ from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
 
-__all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants"]
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants",
+           "check_targets"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -258,6 +260,28 @@ def stack_plants(plants) -> Plant:
     return jax.tree_util.tree_unflatten(treedef, stacked)
 
 
+def check_targets(targets, atol: float = 1e-3) -> None:
+    """Raise ``ValueError`` unless every target ``(B, n, 8)`` is a finite unit DQ.
+
+    Unit: ``|real| = 1`` and ``real . dual = 0`` within ``atol``. The message
+    names the first bad episode and point.
+    """
+    t = np.asarray(targets, dtype=np.float64)
+    real, dual = t[..., :4], t[..., 4:]
+    finite = np.all(np.isfinite(t), axis=-1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        norm_err = np.abs(np.linalg.norm(real, axis=-1) - 1.0)
+        orth_err = np.abs(np.sum(real * dual, axis=-1))
+    bad = ~finite | ~(norm_err <= atol) | ~(orth_err <= atol)
+    if np.any(bad):
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        what = ("is not finite" if not finite[i, j] else
+                f"is not a unit dual quaternion (|real| - 1 = {norm_err[i, j]:.2e}, real . dual = {orth_err[i, j]:.2e}, "
+                f"allowed {atol:g})")
+        raise ValueError(f"tasks.targets: the target of episode {i}, control point {j} {what}: {t[i, j].tolist()} "
+                         f"({int(bad.sum())} bad target(s) in all)")
+
+
 def run_episodes(
     plant: Plant,
     tasks: Task,
@@ -305,6 +329,7 @@ def run_episodes(
             f"tasks must have targets (B, {n}, 8) and start_q (B, {m}) for this plant, "
             f"got {tasks.targets.shape} and {tasks.start_q.shape}"
         )
+    check_targets(tasks.targets)
     dtype = jnp.dtype(engine.dtype)
     if dtype == jnp.float64 and not jax.config.jax_enable_x64:
         raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
@@ -349,19 +374,20 @@ def run_episodes(
         idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
         t0 = time.perf_counter()
-        pending = []
-        # Several devices: each runs the single-device program on its slice of the chunk
-        # (dispatch is asynchronous, so they run at once), so per-episode results are the
-        # same as on one device. Slices go through host memory: inputs that are all
-        # uncommitted arrays give one compiled function whether the tasks came from a jit
-        # (committed) or not.
-        for d, dev in enumerate(devices):
-            part = idx_clamped[d * per:(d + 1) * per]
 
-            def put(tree, dev=dev):
+        # Several devices: each runs the single-device program on its slice of the chunk, so
+        # per-episode results are the same as on one device (a shard_map or GSPMD program
+        # rounds differently). Dispatch is asynchronous, so the devices run at once; the
+        # first chunk compiles the program for every device, in threads, at once. Slices go
+        # through host memory: inputs that are all uncommitted arrays give one compiled
+        # function whether the tasks came from a jit (committed) or not.
+        def dispatch(d):
+            dev, part = devices[d], idx_clamped[d * per:(d + 1) * per]
+
+            def put(tree):
                 return tree if D == 1 else jax.device_put(tree, dev)
 
-            def take(tree, part=part, put=put):
+            def take(tree):
                 return put(jax.tree_util.tree_map(lambda x: np.asarray(x)[part], tree))
 
             ex = dict(extra)
@@ -370,7 +396,13 @@ def run_episodes(
                 ex["change_step"] = jnp.int32(engine.change_step)
                 ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
             pl = take(plant) if plant_batched else put(plant)
-            pending.append(fn(pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex)))
+            return fn(pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
+
+        if D == 1:
+            pending = [dispatch(0)]
+        else:
+            with concurrent.futures.ThreadPoolExecutor(D) as pool:
+                pending = list(pool.map(dispatch, range(D)))
         res = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *[jax.device_get(r) for r in pending])
         wall = time.perf_counter() - t0
         keep = stop - start
