@@ -25,7 +25,12 @@ Output (in ``out_dir``):
   95% interval, step quantiles, failure reasons, throughput) and, where
   ``cfg.paper`` is set, the comparison with the paper;
 - ``config.yaml``: the resolved config (Hydra also keeps its own snapshot in
-  ``.hydra/``).
+  ``.hydra/``);
+- ``manifest.json``: the run's fingerprint and one record per chunk of
+  ``engine.chunk_size`` episodes. While the run is in progress every finished
+  chunk is also in ``chunks/``, so that a killed run, run again into the same
+  directory (``hydra.run.dir=...``), computes only what is missing
+  (``kmfjax.run_store``).
 """
 
 from __future__ import annotations
@@ -34,7 +39,6 @@ import contextlib
 import dataclasses
 import json
 import logging
-import os
 import time
 from pathlib import Path
 
@@ -51,10 +55,12 @@ from .paper import cell_stats, format_table, paper_table
 from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
+from .run_store import Chunk, RunStore, atomic_write
 from .schema import PAPER_RESULTS, ConfigError
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
-__all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "EPISODE_COLUMNS", "CONTROLLERS"]
+__all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_compilation_cache", "EPISODE_COLUMNS",
+           "CONTROLLERS"]
 
 log = logging.getLogger("kmfjax")
 
@@ -103,7 +109,8 @@ def _wrap(key: str, fn, *args, **kwargs):
         raise
     except ValueError as e:
         msg = str(e)
-        raise ConfigError(msg if msg.startswith(key) else f"{key}: {msg}") from None
+        # Messages that already name their key (robot.dh[2].a, ...) keep it.
+        raise ConfigError(msg if msg.startswith((key, "robot.")) else f"{key}: {msg}") from None
 
 
 _ROBOTS: dict = {}
@@ -239,12 +246,6 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, unit="ep", desc="episodes", disable=not enabled, dynamic_ncols=True, mininterval=1.0)
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 @dataclasses.dataclass(frozen=True)
 class CellInputs:
     """Everything one cell's episodes need: the plants, the tasks and the oracle assignment ``S (n, m)``.
@@ -262,56 +263,64 @@ class CellInputs:
     S: np.ndarray
 
 
-def cell_inputs(cfg, p: Plan, cell: Cell, key) -> CellInputs:
-    """Build one cell's plants and tasks (targets from ``fold_in(key, 0)``), as ``run`` does."""
+def _cell_tasks(cfg, cell: Cell, robot, final_plant, key, start: int, count: int):
+    """``(tasks, target_id)`` of episodes ``start .. start + count - 1`` of ``cell``."""
+    home = np.asarray(robot.home, np.float32)
+    if cell.task == "random":
+        q = float(cfg.task.q_range)
+        jr = np.asarray(final_plant.joint_range)
+        lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
+        tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), count, lo, hi, start_q=home,
+                             min_dist=float(cfg.task.min_dist), candidates=int(cfg.task.candidates),
+                             first_index=start)
+        return tasks, start + np.arange(count)
+    return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int)
+
+
+def cell_inputs(cfg, p: Plan, cell: Cell, key, start: int = 0, count: int | None = None) -> CellInputs:
+    """Build one cell's plants and the tasks of episodes ``start .. start + count - 1`` (default: all
+    ``cfg.episodes``), as ``run`` does. Random target ``i`` comes from ``fold_in(fold_in(key, 0), i)``,
+    so a range gives the same tasks as the whole cell would."""
     robot = p.robots[cell.arrangement]
     pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)
     plant = _wrap("plant", make_plant, robot, pcfg)
     plant_after = _wrap("plant", make_plant, p.after[cell.arrangement], pcfg) if p.after else None
     final_plant = plant if plant_after is None else plant_after  # targets: reachable by the robot at the end
-    E = int(cfg.episodes)
-    home = np.asarray(robot.home, np.float32)
-    if cell.task == "random":
-        q = float(cfg.task.q_range)
-        jr = np.asarray(plant.joint_range)
-        lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
-        tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), E, lo, hi, start_q=home,
-                             min_dist=float(cfg.task.min_dist), candidates=int(cfg.task.candidates))
-        target_id = np.arange(E)
-    else:
-        tasks = stack_tasks(named_task(final_plant, cell.task, start_q=home), E)
-        target_id = np.zeros(E, int)
+    E = int(cfg.episodes) - int(start) if count is None else int(count)
+    tasks, target_id = _cell_tasks(cfg, cell, robot, final_plant, key, int(start), E)
     model = None
     if isinstance(p.controller, DLSConfig):
         model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
     return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
 
 
-def _run_cell(cfg, p: Plan, cell: Cell, key, bar):
-    c = cell_inputs(cfg, p, cell, key)
-    robot, tasks, target_id = c.robot, c.tasks, c.target_id
-    last = [0]
+def _run_chunk(cfg, p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
+    """Episodes ``chunk.start .. chunk.stop - 1`` of ``cell``: ``(episodes, steps or None, wall_s)``.
 
-    def progress(done, total):
-        bar.update(done - last[0])
-        last[0] = done
-
+    ``c`` holds the tasks of ``size`` episodes from ``chunk.start`` (the chunk padded to the run's
+    chunk size, so every chunk runs the one compiled program); the rows past ``chunk.stop`` are dropped.
+    """
+    robot, keep = c.robot, chunk.stop - chunk.start
     t0 = time.perf_counter()
-    res = run_episodes(c.plant, tasks, p.controller, jax.random.fold_in(key, 1), S=c.S,
-                       engine=p.engine, progress=progress, model=c.model, plant_after=c.plant_after)
+    res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine,
+                       first_index=chunk.start, model=c.model, plant_after=c.plant_after)
     wall = time.perf_counter() - t0
+    res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
+    res["wall_s"] = np.full(keep, wall / keep)
     meta = {"experiment": str(cfg.experiment), "scenario": str(cfg.scenario.name), "robot": robot.name, "controller": str(cfg.controller.name),
             "seed": int(cfg.seed), "cell": cell.index, "arrangement": cell.arrangement,
             "points": ",".join(cell.sites), "n_points": len(cell.sites), "dof": cell.dof, "task": cell.task,
             "sigma": float(cfg.sigma), "budget": int(cfg.budget)}
-    ep = episodes_frame(res, meta)
-    ep["target_id"] = target_id
-    tq = np.asarray(tasks.target_q)
+    ep = episodes_frame(res, meta, first_index=chunk.start)
+    ep["target_id"] = c.target_id[:keep]
+    tq = np.asarray(c.tasks.target_q)[:keep]
     for j in range(tq.shape[1]):
         ep[f"target_q{j}"] = tq[:, j]
+    front = [k for k in EPISODE_COLUMNS if k in ep.columns]
+    ep = ep[front + [k for k in ep.columns if k not in front]]
     steps = None
     if p.engine.trace:
-        steps = steps_frame(res, point_names=list(cell.sites))
+        steps = steps_frame(res, first_index=chunk.start, point_names=list(cell.sites))
         steps.insert(0, "cell", cell.index)
     return ep, steps, wall
 
@@ -355,45 +364,91 @@ def _paragraph(s: dict) -> str:
             f"{s['controller_steps_per_s']:.0f} controller steps/s.")
 
 
+def use_compilation_cache(path) -> str | None:
+    """Keep JAX's compiled programs in ``path`` (``~`` expanded) unless a cache folder is already
+    set (``JAX_COMPILATION_CACHE_DIR`` or ``jax_compilation_cache_dir``) or ``path`` is ``None``.
+
+    Returns the folder in use. JAX fixes the folder at its first compilation in a process, so
+    call this before anything is compiled (``run`` does).
+    """
+    current = jax.config.jax_compilation_cache_dir
+    if current or path is None:
+        return current or None
+    folder = Path(str(path)).expanduser()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        log.warning("engine.compilation_cache=%s cannot be used (%s); compiling without a cache", path, e)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return str(folder)
+
+
 def run(cfg, out_dir) -> dict:
     """Run the experiment ``cfg`` (a composed config) and write its results into ``out_dir``.
 
     Returns the summary (also written to ``summary.json``). Validation
-    happens before anything is compiled or written.
+    happens before anything is compiled or written. Episodes are computed and
+    stored chunk by chunk (``engine.chunk_size``, see ``kmfjax.run_store``):
+    run the same config into the same ``out_dir`` again after a crash and only
+    the missing chunks are computed; a finished run is not run again.
     """
     p = plan(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    E = int(cfg.episodes)
+    size = min(int(p.engine.chunk_size), E)  # the compiled chunk (run_episodes' own rule)
+    try:
+        store = RunStore(out, resolved, len(p.cells), E, size)
+    except ValueError as e:
+        raise ConfigError(f"hydra.run.dir: {e}") from None
+    if store.complete:
+        if (out / "summary.json").is_file() and (out / "episodes.parquet").is_file():
+            log.info("%s: already complete in %s (manifest.json); nothing to run", cfg.experiment, out)
+            return json.loads((out / "summary.json").read_text())
+        store = RunStore.restart(store)
     (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    use_compilation_cache(cfg.engine.get("compilation_cache"))
     key = jax.random.key(int(cfg.seed))
-    log.info("%s: %d cell(s) x %d episodes, controller %s, robot %s, plant %s, on %s -> %s", cfg.experiment,
-             len(p.cells), cfg.episodes, cfg.controller.name, cfg.robot.name, p.plant.mode, jax.default_backend(), out)
-    eps, steps, walls = [], [], []
+    done = store.done_episodes
+    log.info("%s: %d cell(s) x %d episodes in chunks of %d, controller %s, robot %s, plant %s, on %s -> %s%s",
+             cfg.experiment, len(p.cells), E, size, cfg.controller.name, cfg.robot.name, p.plant.mode,
+             jax.default_backend(), out, f" (resuming: {done} episodes already done)" if done else "")
     x64 = jax.enable_x64(True) if p.engine.dtype == "float64" else contextlib.nullcontext()
-    with x64, _progress_bar(len(p.cells) * int(cfg.episodes), bool(cfg.progress)) as bar:
+    with x64, _progress_bar(len(p.cells) * E, bool(cfg.progress)) as bar:
+        bar.update(done)
         for cell in p.cells:
+            pending = store.pending(cell.index)
+            if not pending:
+                continue
             bar.set_postfix_str(f"{cell.arrangement} dof={cell.dof} {cell.task}", refresh=False)
-            ep, st, wall = _run_cell(cfg, p, cell, key, bar)
-            eps.append(ep)
-            walls.append(wall)
-            if st is not None:
-                steps.append(st)
-            log.debug("cell %d (%s, dof %d, %s): success %.3f in %.1f s", cell.index, cell.arrangement, cell.dof,
-                      cell.task, ep["success"].mean(), wall)
-    ep = pd.concat(eps, ignore_index=True)
-    front = [c for c in EPISODE_COLUMNS if c in ep.columns]
-    ep = ep[front + [c for c in ep.columns if c not in front]]
-    _atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
-    if steps:
-        st = pd.concat(steps, ignore_index=True)
-        _atomic_write(out / "steps.parquet", lambda f: st.to_parquet(f, index=False))
-    summary = _summary(cfg, ep, walls, p)
+            c = None
+            for chunk in pending:
+                if c is None:  # the plants once per cell, the tasks per chunk
+                    c = cell_inputs(cfg, p, cell, key, start=chunk.start, count=size)
+                else:
+                    final = c.plant if c.plant_after is None else c.plant_after
+                    tasks, target_id = _cell_tasks(cfg, cell, c.robot, final, key, chunk.start, size)
+                    c = dataclasses.replace(c, tasks=tasks, target_id=target_id)
+                ep, st, wall = _run_chunk(cfg, p, cell, c, key, chunk)
+                store.write(chunk, ep, st, wall)
+                bar.update(chunk.stop - chunk.start)
+                log.debug("cell %d episodes %d..%d: success %.3f in %.1f s", cell.index, chunk.start,
+                          chunk.stop - 1, ep["success"].mean(), wall)
+    ep = store.episodes()
+    atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
+    if p.engine.trace:
+        store.combine_steps(out / "steps.parquet")
+    summary = _summary(cfg, ep, [store.cell_wall(cell.index) for cell in p.cells], p)
+    computed = sum(r["attempt"] == store.attempt for r in store.records.values())
+    summary["chunks"] = {"total": len(store.plan), "computed": computed, "from_earlier_attempts": len(store.plan) - computed}
     if cfg.paper is not None:
         table = paper_table(cfg.paper, ep)
         summary["paper_comparison"] = json.loads(table.to_json(orient="records"))
         log.info("%s beside the paper (steps: median over episodes, failures at the budget):\n%s", cfg.paper,
                  format_table(table))
-    _atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
+    atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
+    store.finish()
     log.info("%s", _paragraph(summary))
     return summary
-

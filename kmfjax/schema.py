@@ -138,7 +138,9 @@ class TaskSchema:
 class EngineSchema:
     """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; tracker noise;
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
-    ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included)."""
+    ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
+    ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
+    ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles."""
 
     chunk_size: int = 256
     trace: bool = False
@@ -146,6 +148,7 @@ class EngineSchema:
     noise_rot: float = 0.0
     devices: int = 1
     dtype: str = "float32"
+    compilation_cache: Optional[str] = "~/.cache/kmfjax/xla"
 
 
 @dataclasses.dataclass

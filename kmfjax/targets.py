@@ -102,9 +102,10 @@ def random_tasks(
     candidates: int = 16,
     first_index: int = 0,
 ) -> Task:
-    """``n`` random reachable tasks (static shapes, jit-able).
+    """``n`` random reachable tasks (static shapes; ``n`` and ``first_index`` are Python ints).
 
-    Task ``i`` uses ``fold_in(key, first_index + i)``: it draws ``candidates``
+    Task ``i`` uses ``fold_in(key, first_index + i)`` and is the same, bit for bit, in a run of
+    any size or from any ``first_index``: it draws ``candidates``
     joint vectors uniform in ``[q_low, q_high]`` (per joint, broadcast to
     ``(m,)``; joints that are not enabled stay at ``start_q``) and keeps the
     first whose largest control-point ``dq_dist`` from the start is at least
@@ -118,8 +119,18 @@ def random_tasks(
     if bool(jnp.any(lo > hi)):
         raise ValueError(f"random task range: q_low must be <= q_high per joint, got {np.asarray(lo)} > {np.asarray(hi)}")
     start = jnp.zeros(m, jnp.float32) if start_q is None else jnp.asarray(start_q, jnp.float32)
-    index = first_index + jnp.arange(int(n))
-    return _draw(plant, key, index, lo, hi, start, jnp.float32(min_dist), int(candidates))
+    # Drawn in blocks of TASK_BLOCK consecutive indices that start at multiples of TASK_BLOCK, each
+    # by the one compiled program: task i is then the same to the last bit whatever n and
+    # first_index (a program vmapped over another batch size may round the poses differently).
+    first, end = int(first_index), int(first_index) + int(n)
+    lo_block = first // TASK_BLOCK * TASK_BLOCK
+    blocks = [_draw(plant, key, s + jnp.arange(TASK_BLOCK), lo, hi, start, jnp.float32(min_dist), int(candidates))
+              for s in range(lo_block, end, TASK_BLOCK)]
+    both = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *blocks) if len(blocks) > 1 else blocks[0]
+    return jax.tree_util.tree_map(lambda x: x[first - lo_block:end - lo_block], both)
+
+
+TASK_BLOCK = 64
 
 
 @functools.partial(jax.jit, static_argnums=(7,))

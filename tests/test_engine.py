@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from kmfjax import robots
-from kmfjax.controller import DONE, KMFConfig
+from kmfjax.controller import DONE, REASONS, KMFConfig
 from kmfjax.engine import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
 from kmfjax.plant import PlantConfig, make_plant
 from kmfjax.results import episodes_frame, steps_frame
@@ -132,14 +132,15 @@ def test_engine_input_errors(three):
         run_episodes(plant, bad, CFG, jax.random.key(0), S=S)
 
 
-def test_per_episode_robot_variants():
-    """A batch of robot variants (different link lengths) equals running each variant alone."""
+def test_per_episode_robot_variants_and_a_numerical_fault():
+    """A batch of robot variants (different link lengths) equals running each variant alone; a
+    variant whose simulation turns NaN fails as ``numerical`` and leaves the others untouched."""
     from kmfjax.engine import stack_plants
     from kmfjax.targets import joint_task
 
     cfg = KMFConfig(budget=40)
     variants, tasks = [], []
-    for scale in (1.0, 1.5):
+    for scale in (1.0, 1.5, 1.0):
         spec = robots.builtin_spec("planar2")
         spec["dh"] = [{**row, "a": row["a"] * scale} for row in spec["dh"]]
         robot = robots.make(spec)
@@ -148,17 +149,30 @@ def test_per_episode_robot_variants():
         tasks.append(joint_task(plant, [0.4, -0.3]))
     S = oracle_assignment(robot, variants[0])
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tasks)
-    both = run_episodes(stack_plants(variants), batch, cfg, jax.random.key(1), S=S, plant_batched=True)
+    stacked = stack_plants(variants)
+    both = run_episodes(stacked, batch, cfg, jax.random.key(1), S=S, plant_batched=True)
     # The targets differ because the links differ, and each episode is judged on its own robot.
     assert not np.allclose(np.asarray(tasks[0].targets), np.asarray(tasks[1].targets))
     assert both["success"].all()
-    alone = run_episodes(variants[1], jax.tree_util.tree_map(lambda x: x[1:], batch), cfg, jax.random.key(1), S=S,
+    # The fault: episode 2's plant multiplies its first joint's commands by NaN, so every pose
+    # after its first command is NaN.
+    import dataclasses
+
+    faulty = dataclasses.replace(stacked, enabled=stacked.enabled.at[2, 0].set(jnp.nan))
+    hit = run_episodes(faulty, batch, cfg, jax.random.key(1), S=S, plant_batched=True)
+    assert not hit["success"][2] and REASONS[int(hit["reason"][2])] == "numerical"
+    assert hit["steps"][2] <= 2  # frozen at the first non-finite observation
+    for name in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q"):
+        np.testing.assert_array_equal(hit[name][:2], both[name][:2], err_msg=name)
+    row = episodes_frame(hit).iloc[2]
+    assert row["failure_reason"] == "numerical" and not row["success"]
+    alone = run_episodes(variants[1], jax.tree_util.tree_map(lambda x: x[1:2], batch), cfg, jax.random.key(1), S=S,
                          first_index=1)
     for name in ("success", "steps", "explore_steps"):
-        np.testing.assert_array_equal(alone[name], both[name][1:])
+        np.testing.assert_array_equal(alone[name], both[name][1:2])
     # Batched and unbatched plants compile to different float32 programs: the closed loop
     # amplifies rounding differences a little, so final distances agree only to ~1e-3.
-    np.testing.assert_allclose(alone["final_dist"], both["final_dist"][1:], atol=1e-3)
+    np.testing.assert_allclose(alone["final_dist"], both["final_dist"][1:2], atol=1e-3)
     with pytest.raises(ValueError, match="one variant per task"):
         run_episodes(stack_plants(variants), jax.tree_util.tree_map(lambda x: x[:1], batch), cfg, jax.random.key(1), S=S,
                      plant_batched=True)

@@ -199,3 +199,20 @@ def test_compare_multirun_and_table(compare_run, capsys):
     out = capsys.readouterr().out
     assert list(table["scenario"]) == ["nominal", "tracker_noise"] and "kmf success" in out
     assert table["episodes"].tolist() == [2, 2]
+
+
+def test_compilation_cache_folder_is_set_unless_one_is_given(tmp_path):
+    code = ("import sys, jax; from kmfjax.experiment import use_compilation_cache; "
+            "arg = None if sys.argv[1] == '-' else sys.argv[1]; "
+            "print(use_compilation_cache(arg)); print(jax.config.jax_compilation_cache_dir)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+
+    def run(env, arg):
+        out = subprocess.run([sys.executable, "-c", code, arg], env=env, capture_output=True, text=True, check=True)
+        return [x for x in out.stdout.splitlines() if "warp" not in x][-2:]
+
+    mine = tmp_path / "mine"
+    assert run(env, str(mine)) == [str(mine), str(mine)] and mine.is_dir()
+    # A folder the user set wins; null (None) leaves JAX's default (no cache).
+    assert run({**env, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "theirs")}, str(mine)) == [str(tmp_path / "theirs")] * 2
+    assert run(env, "-") == ["None", "None"]

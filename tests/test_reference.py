@@ -56,8 +56,10 @@ def test_mujoco_site_poses_become_dqs(rng):
 
 @pytest.fixture(scope="module")
 def workload():
-    # A budget at which about half of the episodes arrive, so the comparison can fail.
-    cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=30", "progress=false"])
+    # A budget at which about half of the episodes arrive, so the comparison can fail. Chunks of
+    # 2, traced: the smoke runs' compiled program (tests/conftest.py SMALL), shared through the cache.
+    cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=30", "engine.chunk_size=2",
+                          "engine.trace=true", "progress=false"])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
     return cfg, p, cell_inputs(cfg, p, p.cells[0], key), jax.random.fold_in(key, 1)

@@ -74,9 +74,9 @@ def test_user_mjcf_file(tmp_path):
     "spec, message",
     [
         ("no_such_robot", "unknown robot 'no_such_robot'"),
-        ({"name": "x", "dh": [{"a": 0.1, "alpah": 0.0}]}, "dh row 1: unknown key"),
-        ({"name": "x", "dh": [{"a": "long"}]}, r"dh row 1.a: expected a number"),
-        ({"name": "x", "dh": [{"a": 0.1, "range": [1.0, -1.0]}]}, r"dh row 1.range: min must be <= max"),
+        ({"name": "x", "dh": [{"a": 0.1, "alpah": 0.0}]}, r"robot.dh\[0\]: unknown key"),
+        ({"name": "x", "dh": [{"a": "long"}]}, r"robot.dh\[0\].a: expected a number"),
+        ({"name": "x", "dh": [{"a": 0.1, "range": [1.0, -1.0]}]}, r"robot.dh\[0\].range: min must be <= max"),
         ({"name": "x", "dh": [{"a": 0.1, "type": "ball"}]}, "type must be 'revolute' or 'prismatic'"),
         ({"name": "x", "dh": []}, "non-empty list of rows"),
         ({"name": "x", "dh": [{"a": 0.1}], "sites": ["link7_end"]}, "has no site named 'link7_end'"),

@@ -32,6 +32,12 @@ SCRIPT = textwrap.dedent(
         engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
         res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
         out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
+    # A run of 4 episodes (its own tasks, built for episodes 0..3 alone), chunk 2 as above.
+    c4 = cell_inputs(cfg, p, p.cells[0], key, count=4)
+    res = run_episodes(c4.plant, c4.tasks, p.controller, jax.random.fold_in(key, 1), S=c4.S,
+                       engine=dataclasses.replace(p.engine, chunk_size=2))
+    out["first4"] = {k: np.asarray(res[k]).tolist() for k in out["one"]}
+    out["same_tasks"] = bool(np.array_equal(np.asarray(c4.tasks.targets), np.asarray(c.tasks.targets)[:4]))
     print('RESULT ' + json.dumps(out))
     """
 )
@@ -49,13 +55,18 @@ def sharded_runs():
     return json.loads(line[-1][len('RESULT '):])
 
 
-def test_four_devices_give_the_single_device_results(sharded_runs):
-    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 episodes each."""
+def test_results_do_not_depend_on_devices_chunks_or_run_size(sharded_runs):
+    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 episodes each;
+    a run of only the first 4 episodes."""
     one = sharded_runs["one"]
     assert len(one["steps"]) == 10
     for other in ("one_by_2", "four"):
         for k in one:
             np.testing.assert_array_equal(np.asarray(sharded_runs[other][k]), np.asarray(one[k]), err_msg=f"{other}: {k}")
+    # Reproducible whatever the number of episodes in the run: a 4-episode run is the first 4.
+    assert sharded_runs["same_tasks"]
+    for k in one:
+        np.testing.assert_array_equal(np.asarray(sharded_runs["first4"][k]), np.asarray(one[k])[:4], err_msg=k)
     # The check is not vacuous: the episodes did different things.
     assert len({tuple(np.round(q, 3)) for q in one["final_q"]}) == 10 and 0 < sum(one["success"]) < 10
 

@@ -72,7 +72,7 @@ _ROW_KEYS = {"d", "theta", "a", "alpha", "type", "range"}
 
 def parse_row(row, index: int) -> DHRow:
     """Validate one DH row (a mapping or a ``DHRow``); errors name the row and key."""
-    where = f"dh row {index + 1}"
+    where = f"robot.dh[{index}]"
     if isinstance(row, DHRow):
         row = dataclasses.asdict(row)
     if not isinstance(row, Mapping):

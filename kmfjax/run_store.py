@@ -1,0 +1,197 @@
+"""A run directory written chunk by chunk, so that a killed run loses nothing and resumes.
+
+Layout of ``out_dir`` while a run is in progress:
+
+- ``manifest.json``: the run's fingerprint (a hash of the resolved config,
+  less the keys that cannot change a result: ``progress``,
+  ``engine.devices`` and ``engine.compilation_cache``), the chunk plan (cell, first and last episode of every
+  chunk) and one record per finished chunk (``wall_s``, the ``attempt`` that
+  computed it). Rewritten atomically after every chunk;
+- ``chunks/c<cell>_e<first>.parquet`` (episodes) and, with tracing,
+  ``chunks/c<cell>_e<first>.steps.parquet``: one chunk's rows, each written to
+  a temporary name and renamed.
+
+A chunk is finished once its record is in the manifest (its files are renamed
+into place before the record is written, so a record never points at a
+missing or partial file). Running the same config into the same directory
+again computes only the chunks without a record; a different config is
+refused with the keys that differ. At the end the chunks are combined into
+``episodes.parquet`` and ``steps.parquet`` (streamed, one chunk in memory at a
+time), ``summary.json`` is written, the manifest is marked ``complete`` and
+``chunks/`` is removed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pandas as pd
+
+__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "IGNORED_KEYS"]
+
+FORMAT = 1
+# Keys that cannot change any episode's result (device count: tests/test_sharding.py).
+IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache")
+
+
+def atomic_write(path: Path, write) -> None:
+    """``write(tmp)`` to a temporary name beside ``path``, then rename it to ``path``."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def fingerprint_config(config: dict) -> tuple[str, dict]:
+    """``(sha256, flat)`` of a resolved config ``dict``, without ``IGNORED_KEYS``."""
+    flat = {k: v for k, v in _flatten(config).items() if k not in IGNORED_KEYS}
+    text = json.dumps(flat, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest(), json.loads(text)
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """Episodes ``start .. stop - 1`` of cell ``cell``."""
+
+    cell: int
+    start: int
+    stop: int
+
+    @property
+    def name(self) -> str:
+        return f"c{self.cell:04d}_e{self.start:09d}"
+
+
+class RunStore:
+    """The manifest and chunk files of one run directory (see the module doc).
+
+    ``RunStore(out_dir, config, n_cells, episodes, chunk_size)`` opens (or
+    starts) the run; raises ``ValueError`` if ``out_dir`` holds another run.
+    """
+
+    def __init__(self, out_dir, config: dict, n_cells: int, episodes: int, chunk_size: int):
+        self.dir = Path(out_dir)
+        self.chunk_dir = self.dir / "chunks"
+        self.path = self.dir / "manifest.json"
+        digest, flat = fingerprint_config(config)
+        self.chunk_size = int(chunk_size)
+        self.plan = [Chunk(c, s, min(s + self.chunk_size, episodes))
+                     for c in range(n_cells) for s in range(0, episodes, self.chunk_size)]
+        old = json.loads(self.path.read_text()) if self.path.is_file() else None
+        if old is not None:
+            if old.get("fingerprint") != digest:
+                keys = sorted(k for k in set(flat) | set(old.get("config", {}))
+                              if flat.get(k, "<absent>") != old.get("config", {}).get(k, "<absent>"))
+                shown = ", ".join(f"{k}: {old.get('config', {}).get(k, '<absent>')!r} -> {flat.get(k, '<absent>')!r}"
+                                  for k in keys[:8])
+                raise ValueError(f"{self.dir} holds another run (its manifest.json differs in {shown}"
+                                 f"{', ...' if len(keys) > 8 else ''}); use a new output directory to start this one")
+            if int(old.get("chunk_size", -1)) != self.chunk_size:
+                raise ValueError(f"{self.dir}: the run there was chunked by {old.get('chunk_size')}, not "
+                                 f"{self.chunk_size} (engine.chunk_size); resume it with that chunk size")
+            self.attempt = int(old.get("attempts", 0)) + 1
+            self.records = dict(old.get("chunks", {}))
+            self.complete = bool(old.get("complete", False))
+        else:
+            self.attempt, self.records, self.complete = 1, {}, False
+        self._header = {"format": FORMAT, "fingerprint": digest, "config": flat, "chunk_size": self.chunk_size,
+                        "cells": int(n_cells), "episodes": int(episodes), "total_chunks": len(self.plan)}
+        if not self.complete:
+            self.chunk_dir.mkdir(parents=True, exist_ok=True)
+            self._save()
+
+    @classmethod
+    def restart(cls, old: "RunStore") -> "RunStore":
+        """A complete run whose combined tables are gone: forget its chunks and run it again."""
+        old.records, old.complete = {}, False
+        old.chunk_dir.mkdir(parents=True, exist_ok=True)
+        old._save()
+        return old
+
+    # -- state ---------------------------------------------------------------------------------
+    def finished(self, chunk: Chunk) -> bool:
+        """The chunk's record is in the manifest and its files are in place."""
+        return chunk.name in self.records and self._file(chunk).is_file()
+
+    def pending(self, cell: int) -> list[Chunk]:
+        return [ch for ch in self.plan if ch.cell == cell and not self.finished(ch)]
+
+    @property
+    def done_episodes(self) -> int:
+        return sum(ch.stop - ch.start for ch in self.plan if self.finished(ch))
+
+    def cell_wall(self, cell: int) -> float:
+        """Seconds spent on the cell's finished chunks (in whichever attempt computed them)."""
+        return float(sum(self.records[ch.name]["wall_s"] for ch in self.plan if ch.cell == cell and self.finished(ch)))
+
+    # -- writing -------------------------------------------------------------------------------
+    def _file(self, chunk: Chunk, table: str = "episodes") -> Path:
+        suffix = ".parquet" if table == "episodes" else ".steps.parquet"
+        return self.chunk_dir / f"{chunk.name}{suffix}"
+
+    def _save(self) -> None:
+        body = {**self._header, "attempts": self.attempt, "complete": self.complete, "chunks": self.records}
+        atomic_write(self.path, lambda f: f.write_text(json.dumps(body, indent=1)))
+
+    def write(self, chunk: Chunk, episodes: pd.DataFrame, steps: pd.DataFrame | None, wall_s: float) -> None:
+        """Store one finished chunk: its files (steps first), then its record."""
+        if len(episodes) != chunk.stop - chunk.start:
+            raise ValueError(f"chunk {chunk.name}: {len(episodes)} rows for {chunk.stop - chunk.start} episodes")
+        if steps is not None:
+            atomic_write(self._file(chunk, "steps"), lambda f: steps.to_parquet(f, index=False))
+        atomic_write(self._file(chunk), lambda f: episodes.to_parquet(f, index=False))
+        self.records[chunk.name] = {"cell": chunk.cell, "start": chunk.start, "stop": chunk.stop,
+                                    "wall_s": float(wall_s), "attempt": self.attempt}
+        self._save()
+
+    def episodes(self) -> pd.DataFrame:
+        """All episode rows, in plan order."""
+        missing = [ch.name for ch in self.plan if not self.finished(ch)]
+        if missing:
+            raise RuntimeError(f"{self.dir}: chunks not finished: {missing[:5]}")
+        return pd.concat([pd.read_parquet(self._file(ch)) for ch in self.plan], ignore_index=True)
+
+    def combine_steps(self, path: Path) -> bool:
+        """Stream every chunk's steps into ``path`` (one chunk in memory at a time); ``False`` if none."""
+        import pyarrow.parquet as pq
+
+        files = [self._file(ch, "steps") for ch in self.plan]
+        if not all(f.is_file() for f in files):
+            return False
+
+        def write(tmp):
+            writer = None
+            try:
+                for f in files:
+                    table = pq.read_table(f)
+                    if writer is None:
+                        writer = pq.ParquetWriter(tmp, table.schema)
+                    writer.write_table(table.cast(writer.schema))
+            finally:
+                if writer is not None:
+                    writer.close()
+
+        atomic_write(path, write)
+        return True
+
+    def finish(self) -> None:
+        """Mark the run complete and remove the chunk files (the combined tables hold everything)."""
+        self.complete = True
+        self._save()
+        shutil.rmtree(self.chunk_dir, ignore_errors=True)

@@ -1,0 +1,137 @@
+"""Runs are stored chunk by chunk: a run killed with SIGKILL and run again loses and repeats nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from kmfjax import experiment
+from kmfjax.cli import compose
+from kmfjax.run_store import Chunk, RunStore
+from kmfjax.schema import ConfigError
+
+# 30 chunks of 2 (budget and tracing as the smoke runs, so the episode program is compiled once).
+OVERRIDES = ["experiment=robustness", "episodes=60", "budget=30", "engine.chunk_size=2", "engine.trace=true",
+             "progress=false"]
+N_CHUNKS = 30
+
+
+def _manifest(d):
+    try:
+        return json.loads((d / "manifest.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _cli(run_dir):
+    return [sys.executable, "-m", "kmfjax.cli", *OVERRIDES, f"hydra.run.dir={run_dir}"]
+
+
+@pytest.fixture(scope="module")
+def killed_and_resumed(tmp_path_factory):
+    """``(run_dir, manifest after the kill, chunk files after the kill, resumed stdout+stderr)``."""
+    d = tmp_path_factory.mktemp("killed")
+    proc = subprocess.Popen(_cli(d), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 900
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            m = _manifest(d)
+            if m and m["chunks"]:
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+            time.sleep(0.005)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        _, err = proc.communicate()
+    assert proc.returncode == -signal.SIGKILL, f"the run was not killed mid-way (rc {proc.returncode}): {err[-2000:]}"
+    after_kill = _manifest(d)
+    files = {f.name: (f.stat().st_ino, f.stat().st_mtime_ns) for f in (d / "chunks").iterdir()}
+    resumed = subprocess.run(_cli(d), capture_output=True, text=True, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    return d, after_kill, files, resumed.stdout + resumed.stderr
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    d = tmp_path_factory.mktemp("whole")
+    return d, experiment.run(compose(OVERRIDES), d)
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_without_recomputing_or_losing_chunks(killed_and_resumed):
+    d, after_kill, files, log = killed_and_resumed
+    done_before = after_kill["chunks"]
+    assert 1 <= len(done_before) < N_CHUNKS, "the kill should land between the first and the last chunk"
+    assert all(r["attempt"] == 1 for r in done_before.values())
+    # Every finished chunk's file was in place when the run died (its record comes after the rename).
+    assert {f"{name}.parquet" for name in done_before} <= set(files)
+    final = _manifest(d)
+    assert final["complete"] and final["attempts"] == 2 and final["total_chunks"] == N_CHUNKS
+    recs = final["chunks"]
+    assert len(recs) == N_CHUNKS
+    for name, r in done_before.items():  # not recomputed: still the first attempt's record
+        assert recs[name] == r
+    assert sum(r["attempt"] == 2 for r in recs.values()) == N_CHUNKS - len(done_before)
+    spans = sorted((r["start"], r["stop"]) for r in recs.values())
+    assert spans == [(s, s + 2) for s in range(0, 60, 2)]  # each episode in exactly one chunk
+    assert f"resuming: {2 * len(done_before)} episodes already done" in log
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["chunks"] == {"total": N_CHUNKS, "computed": N_CHUNKS - len(done_before),
+                                 "from_earlier_attempts": len(done_before)}
+    assert not (d / "chunks").exists()  # combined into the run's tables
+
+
+@pytest.mark.slow
+def test_resumed_tables_equal_an_uninterrupted_run(killed_and_resumed, uninterrupted):
+    d, *_ = killed_and_resumed
+    whole, _ = uninterrupted
+    for table in ("episodes", "steps"):
+        a, b = pd.read_parquet(d / f"{table}.parquet"), pd.read_parquet(whole / f"{table}.parquet")
+        a, b = a.drop(columns=["wall_s"], errors="ignore"), b.drop(columns=["wall_s"], errors="ignore")
+        assert len(a) == len(b) > 0
+        pd.testing.assert_frame_equal(a, b)
+    ep = pd.read_parquet(d / "episodes.parquet")
+    assert list(ep["episode"]) == list(range(60)) and ep["success"].nunique() == 2  # the episodes differ
+
+
+@pytest.mark.slow
+def test_finished_run_is_not_run_again_and_another_config_is_refused(uninterrupted):
+    d, summary = uninterrupted
+    before = (d / "episodes.parquet").stat().st_mtime_ns
+    again = experiment.run(compose(OVERRIDES), d)
+    assert again == summary and (d / "episodes.parquet").stat().st_mtime_ns == before
+    with pytest.raises(ConfigError, match=r"holds another run .*budget: 30 -> 31"):
+        experiment.run(compose([*OVERRIDES, "budget=31"]), d)
+    # Progress and the device count cannot change a result: not part of the fingerprint.
+    assert experiment.run(compose([*OVERRIDES, "progress=true", "engine.devices=0"]), d) == summary
+
+
+def test_store_records_a_chunk_only_after_its_files(tmp_path):
+    store = RunStore(tmp_path, {"a": 1, "engine": {"devices": 1}}, n_cells=1, episodes=5, chunk_size=2)
+    assert [(c.start, c.stop) for c in store.plan] == [(0, 2), (2, 4), (4, 5)]
+    ch = store.plan[0]
+    ep = pd.DataFrame({"episode": [0, 1], "x": [1.0, 2.0]})
+    with pytest.raises(ValueError, match="2 rows for 1 episodes"):
+        store.write(store.plan[2], ep, None, 1.0)
+    assert not store.finished(store.plan[2])
+    store.write(ch, ep, None, 0.5)
+    assert store.finished(ch) and store.done_episodes == 2 and store.cell_wall(0) == 0.5
+    # Reopened: the finished chunk is kept, the attempt counter moves on; a record whose file
+    # is gone does not count as finished.
+    again = RunStore(tmp_path, {"a": 1, "engine": {"devices": 4}}, n_cells=1, episodes=5, chunk_size=2)
+    assert again.attempt == 2 and [c.start for c in again.pending(0)] == [2, 4]
+    (tmp_path / "chunks" / f"{ch.name}.parquet").unlink()
+    assert not again.finished(ch)
+    with pytest.raises(ValueError, match=r"differs in a: 1 -> 2"):
+        RunStore(tmp_path, {"a": 2}, n_cells=1, episodes=5, chunk_size=2)
+    with pytest.raises(ValueError, match="chunked by 2, not 3"):
+        RunStore(tmp_path, {"a": 1}, n_cells=1, episodes=5, chunk_size=3)
+    assert Chunk(3, 40, 42).name == "c0003_e000000040"
