@@ -13,7 +13,8 @@ links 3, 6, 9, random targets, budget 150, the default KMF controller). Tables:
    size B (one chunk of B episodes), the first call's wall time minus the
    second's (compilation), the second call's episodes/s and controller
    steps/s (commands actually sent; every episode runs ``budget + 1``
-   iterations in the scan, frozen once done), and peak memory (the device's
+   iterations in the scan, frozen once done; batch 1 runs as 2 on each device, see
+   ``run_episodes``), and peak memory (the device's
    peak bytes in use on a GPU; the process's peak RSS on the CPU, which
    only grows, so batches run smallest first).
 2. **Reference**: ``kmfjax.reference`` (NumPy + SciPy SLSQP + C MuJoCo, one

@@ -345,6 +345,10 @@ def run_episodes(
     D = len(devices)
     chunk = min(int(engine.chunk_size), B)
     chunk = -(-chunk // D) * D  # a multiple of the device count
+    # At least 2 episodes per device: XLA compiles a batch of one differently (the batch axis is
+    # squeezed away) and its episodes would differ from the same episodes in any larger batch
+    # in the last bits, which the closed loop amplifies. A lone episode runs beside a copy.
+    chunk = max(chunk, 2 * D)
     if plant_batched:
         sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
         if sizes != {B}:

@@ -178,7 +178,7 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
                      plant_batched=True)
 
 
-def test_float64_engine_runs_in_float64_and_agrees_with_float32():
+def test_float64_engine_runs_in_float64_and_arrives():
     import dataclasses
 
     cfg = dataclasses.replace(CFG, budget=60)
@@ -187,15 +187,13 @@ def test_float64_engine_runs_in_float64_and_agrees_with_float32():
         plant = make_plant(robot)
         run_episodes(plant, stack_tasks(named_task(plant, "table4_task1"), 2), cfg, jax.random.key(0),
                      S=oracle_assignment(robot, plant), engine=EngineConfig(chunk_size=2, dtype="float64"))
-    out = {}
-    for dtype in ("float32", "float64"):
-        with jax.enable_x64(dtype == "float64"):
-            plant = make_plant(robot)
-            tasks = random_tasks(plant, jax.random.key(3), 4, -0.3, 0.3)
-            out[dtype] = run_episodes(plant, tasks, cfg, jax.random.key(1), S=oracle_assignment(robot, plant),
-                                      engine=EngineConfig(chunk_size=4, dtype=dtype))
-    assert out["float64"]["final_dist"].dtype == np.float64 and out["float32"]["final_dist"].dtype == np.float32
-    # Near targets (+-0.3 rad): the controller arrives in either precision.
-    for dtype in out:
-        assert out[dtype]["success"].sum() >= 3, (dtype, out[dtype]["steps"])
-        assert np.all(out[dtype]["final_dist"][out[dtype]["success"]] < cfg.sigma)
+    # (float32 at these settings is every other engine test; only float64 is compiled here.)
+    with jax.enable_x64(True):
+        plant = make_plant(robot)
+        tasks = random_tasks(plant, jax.random.key(3), 4, -0.3, 0.3)
+        out = run_episodes(plant, tasks, cfg, jax.random.key(1), S=oracle_assignment(robot, plant),
+                           engine=EngineConfig(chunk_size=4, dtype="float64"))
+    assert out["final_dist"].dtype == np.float64 and out["final_q"].dtype == np.float64
+    # Near targets (+-0.3 rad): the controller arrives.
+    assert out["success"].sum() >= 3, out["steps"]
+    assert np.all(out["final_dist"][out["success"]] < cfg.sigma)

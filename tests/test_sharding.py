@@ -14,8 +14,10 @@ import pytest
 from kmfjax.engine import EngineConfig, episode_devices
 
 # One subprocess (XLA reads the device count once, at start-up): the robustness workload
-# at a small size on 1 device (chunk 10, and chunk 2) and on 4 devices (chunk 6, rounded
-# up to 8 = 2 per device; the second chunk is padded), per-episode arrays.
+# at a small size on 1 device in one chunk of 10, on 4 devices in chunks of 8 = 2 episodes
+# per device (another batch shape: 2, not 10; the second chunk is padded), and on 1 device
+# in chunks of 1 (run as 2: a batch of one would round differently), per-episode arrays.
+# One compilation for device 0, then four (shape 2, devices 0..3) at once.
 SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, sys
@@ -28,11 +30,11 @@ SCRIPT = textwrap.dedent(
     key = jax.random.key(int(cfg.seed))
     c = cell_inputs(cfg, p, p.cells[0], key)
     out = {}
-    for name, devices, chunk in (("one", 1, 10), ("one_by_2", 1, 2), ("four", 4, 6)):
+    for name, devices, chunk in (("one", 1, 10), ("four", 4, 8), ("one_by_1", 1, 1)):
         engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
         res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
         out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
-    # A run of 4 episodes (its own tasks, built for episodes 0..3 alone), chunk 2 as above.
+    # A run of 4 episodes (its own tasks, built for episodes 0..3 alone), chunks of 2 as above.
     c4 = cell_inputs(cfg, p, p.cells[0], key, count=4)
     res = run_episodes(c4.plant, c4.tasks, p.controller, jax.random.fold_in(key, 1), S=c4.S,
                        engine=dataclasses.replace(p.engine, chunk_size=2))
@@ -56,11 +58,11 @@ def sharded_runs():
 
 
 def test_results_do_not_depend_on_devices_chunks_or_run_size(sharded_runs):
-    """Bit for bit: 1 device in one chunk of 10 or five chunks of 2; 4 devices with 2 episodes each;
-    a run of only the first 4 episodes."""
+    """Bit for bit: 1 device in one chunk of 10; 4 devices with 2 episodes each (so also another
+    batch shape); 1 device, one episode at a time; a run of only the first 4 episodes."""
     one = sharded_runs["one"]
     assert len(one["steps"]) == 10
-    for other in ("one_by_2", "four"):
+    for other in ("four", "one_by_1"):
         for k in one:
             np.testing.assert_array_equal(np.asarray(sharded_runs[other][k]), np.asarray(one[k]), err_msg=f"{other}: {k}")
     # Reproducible whatever the number of episodes in the run: a 4-episode run is the first 4.
