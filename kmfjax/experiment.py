@@ -407,7 +407,7 @@ def run(cfg, out_dir) -> dict:
         if (out / "summary.json").is_file() and (out / "episodes.parquet").is_file():
             log.info("%s: already complete in %s (manifest.json); nothing to run", cfg.experiment, out)
             return json.loads((out / "summary.json").read_text())
-        store = RunStore.restart(store)
+        store.forget()
     (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     use_compilation_cache(cfg.engine.get("compilation_cache"))
     key = jax.random.key(int(cfg.seed))

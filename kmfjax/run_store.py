@@ -116,13 +116,11 @@ class RunStore:
             self.chunk_dir.mkdir(parents=True, exist_ok=True)
             self._save()
 
-    @classmethod
-    def restart(cls, old: "RunStore") -> "RunStore":
-        """A complete run whose combined tables are gone: forget its chunks and run it again."""
-        old.records, old.complete = {}, False
-        old.chunk_dir.mkdir(parents=True, exist_ok=True)
-        old._save()
-        return old
+    def forget(self) -> None:
+        """A complete run whose combined tables are gone: forget its chunks, to run it again."""
+        self.records, self.complete = {}, False
+        self.chunk_dir.mkdir(parents=True, exist_ok=True)
+        self._save()
 
     # -- state ---------------------------------------------------------------------------------
     def finished(self, chunk: Chunk) -> bool:
