@@ -14,3 +14,4 @@ defaults:
   - experiment: null
   - override hydra/output: kmfjax
   - override hydra/job_logging: kmfjax
+  - override hydra/launcher: local

@@ -2,7 +2,7 @@
 
 The public surface is re-exported here; see ``kmfjax.dq`` for the
 dual-quaternion kernels (quaternions ``[w, x, y, z]``, DQs ``[real, dual]``).
-The experiment layer (``compose``, ``run_experiment``, ``load``,
+The experiment layer (``compose``, ``run_experiment``, ``load``, ``jobs``,
 ``ensure_run``) and the modules that import MuJoCo and Hydra are loaded on
 first use, so ``import kmfjax`` stays quick.
 """
@@ -23,6 +23,7 @@ _LAZY = {
     "ensure_run": ("kmfjax.cli", "ensure_run"),
     "run_experiment": ("kmfjax.experiment", "run"),
     "load": ("kmfjax.results", "load"),
+    "jobs": ("kmfjax.job_status", "jobs"),
     "ConfigError": ("kmfjax.schema", "ConfigError"),
     "robots": ("kmfjax.robots", None),
     "plant": ("kmfjax.plant", None),

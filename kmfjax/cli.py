@@ -8,16 +8,35 @@
 
 from __future__ import annotations
 
+import datetime
+import json
+import logging
+import os
 import subprocess
 import sys
+import traceback
+import warnings
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
-from . import experiment, schema
+from . import experiment, gpu_slots, schema
+from .job_status import ERROR_FILE
 from .robots.registry import conf_dir
+from .run_store import atomic_write
+from .schema import ConfigError
+
+log = logging.getLogger("kmfjax")
+
+# conf/hydra/launcher/joblib.yaml shares its name with the plugin's structured config, so Hydra
+# checks it against that schema (typos in hydra.launcher.* fail) and says the matching is deprecated.
+warnings.filterwarnings("ignore", message=r"\s*'hydra/launcher/joblib' is validated against ConfigStore schema",
+                        category=UserWarning)
+
+# `${kmfjax.jobs_at_once:N}`: one job per GPU of this machine (N without GPUs); the joblib launcher's n_jobs.
+OmegaConf.register_new_resolver("kmfjax.jobs_at_once", gpu_slots.jobs_at_once, replace=True)
 
 __all__ = ["app", "main", "compose", "ensure_run"]
 
@@ -59,9 +78,54 @@ def ensure_run(run_dir, overrides=(), multirun: bool = False) -> Path:
     return run_dir
 
 
+def _pin_gpus(hc) -> None:
+    """Under the joblib launcher, give this worker process GPUs of its own (``kmfjax.gpu_slots``)."""
+    if not str(hc.launcher.get("_target_", "")).endswith("JoblibLauncher"):
+        return
+    try:
+        per_job = gpu_slots.gpus_per_job()
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    from jax._src import xla_bridge
+
+    before = os.environ.get("CUDA_VISIBLE_DEVICES")
+    mine = gpu_slots.pin(per_job)
+    if mine is None:
+        return
+    if xla_bridge.backends_are_initialized() and before != os.environ.get("CUDA_VISIBLE_DEVICES"):
+        log.warning("JAX started before the job could pin its GPUs; it sees CUDA_VISIBLE_DEVICES=%s", before)
+    log.info("job %s: GPU(s) %s of this machine (CUDA_VISIBLE_DEVICES)", hc.job.get("num"), ",".join(mine))
+
+
+def _record_failure(out: Path, e: Exception) -> None:
+    """Leave ``error.json`` in the job's run directory (``kmfjax.job_status`` reports the job as failed)."""
+    body = {"type": type(e).__name__, "message": str(e), "traceback": traceback.format_exc(),
+            "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / ERROR_FILE, lambda f: f.write_text(json.dumps(body, indent=1)))
+    except OSError as err:
+        log.warning("could not write %s: %s", out / ERROR_FILE, err)
+    log.error("failed: %s: %s (%s)", body["type"], body["message"], out / ERROR_FILE)
+
+
 def app(cfg: DictConfig) -> dict:
-    """Run one composed config into Hydra's run (or sweep job) directory."""
-    return experiment.run(cfg, HydraConfig.get().runtime.output_dir)
+    """Run one composed config into Hydra's run (or sweep job) directory.
+
+    Under the joblib launcher the job first claims its GPU(s) (``kmfjax.gpu_slots``). A job
+    that raises leaves ``error.json`` (type, message, traceback) in its run directory and
+    re-raises, so Hydra reports it too; a later successful run of it removes the file.
+    """
+    hc = HydraConfig.get()
+    out = Path(hc.runtime.output_dir)
+    try:
+        _pin_gpus(hc)
+        summary = experiment.run(cfg, out)
+    except Exception as e:
+        _record_failure(out, e)
+        raise
+    (out / ERROR_FILE).unlink(missing_ok=True)
+    return summary
 
 
 def main() -> None:
@@ -71,4 +135,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # Through the module's own name, so that launchers that pickle the task function (joblib,
+    # submitit) refer to kmfjax.cli.app instead of copying this __main__'s.
+    from kmfjax.cli import main as _main
+
+    _main()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import glob as _glob
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -10,8 +11,10 @@ import numpy as np
 import pandas as pd
 
 from .controller import PHASES, REASONS
+from .job_status import jobs as _jobs
+from .job_status import run_overrides
 
-__all__ = ["episodes_frame", "steps_frame", "load", "run_overrides"]
+__all__ = ["episodes_frame", "steps_frame", "load", "run_overrides", "FailedJobsWarning"]
 
 
 def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = None, first_index: int = 0) -> pd.DataFrame:
@@ -79,29 +82,6 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     return df
 
 
-def run_overrides(run_dir) -> dict:
-    """The command-line overrides of a Hydra run or sweep job (``.hydra/overrides.yaml``), parsed.
-
-    Returns ``{key: value}`` (e.g. ``{"experiment": "robustness", "controller.k": 8}``);
-    ``hydra.*`` keys are left out; a run without a Hydra snapshot gives ``{}``.
-    """
-    path = Path(run_dir) / ".hydra" / "overrides.yaml"
-    if not path.is_file():
-        return {}
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from omegaconf import OmegaConf
-
-    lines = [str(x) for x in OmegaConf.to_container(OmegaConf.load(path))]
-    out = {}
-    for ov in OverridesParser.create().parse_overrides(lines):
-        key = ov.key_or_group
-        if key.startswith("hydra.") or key == "hydra" or ov.is_delete():
-            continue
-        val = ov.value()
-        out[key] = val if isinstance(val, (str, int, float, bool)) or val is None else str(val)
-    return out
-
-
 def _parquet_files(paths: Iterable, table: str) -> list[Path]:
     files = []
     for p in paths:
@@ -116,20 +96,53 @@ def _parquet_files(paths: Iterable, table: str) -> list[Path]:
     return sorted(set(files))
 
 
-def load(path_or_glob, table: str = "episodes") -> pd.DataFrame:
-    """One DataFrame of every run under ``path_or_glob`` (a run directory, a multirun directory, a glob or a list).
+class FailedJobsWarning(UserWarning):
+    """Raised as a warning by :func:`load` when some jobs of what it loads are not complete."""
+
+
+def _describe(bad: pd.DataFrame) -> str:
+    lines = []
+    for r in bad.itertuples(index=False):
+        what = r.error if r.status == "failed" else (
+            f"{r.episodes_done} of {r.episodes_total} episodes stored" if r.status == "unfinished" else "no run directory")
+        lines.append(f"  {r.run_dir}: {r.status} ({what})")
+    return "\n".join(lines)
+
+
+def load(path_or_glob, table: str = "episodes", failed: str = "warn") -> pd.DataFrame:
+    """One DataFrame of every complete run under ``path_or_glob`` (a run directory, a multirun directory, a glob or a list).
 
     ``table`` is ``"episodes"`` (``episodes.parquet``) or ``"steps"``. Each
     run's rows get ``run_dir`` and one column per command-line override of
     that run (``.hydra/overrides.yaml``), such as ``controller.k``, unless
     the table already has a column of that name (``seed``, ``sigma``, ...).
+
+    Jobs that are not complete (failed, unfinished or never started; see
+    ``kmfjax.job_status.jobs``) are not dropped silently: they are listed in
+    ``df.attrs["failed_jobs"]`` (dicts with ``run_dir``, ``job``, ``status``,
+    ``error`` and the job's overrides) and, with ``failed="warn"`` (default),
+    in a :class:`FailedJobsWarning`; ``failed="raise"`` raises ``RuntimeError``
+    instead, ``failed="ignore"`` only fills the attribute. Parquet files given
+    by path are read as they are.
     """
     if table not in ("episodes", "steps"):
         raise ValueError(f"table must be 'episodes' or 'steps', got {table!r}")
+    if failed not in ("warn", "raise", "ignore"):
+        raise ValueError(f"failed must be 'warn', 'raise' or 'ignore', got {failed!r}")
     paths = [path_or_glob] if isinstance(path_or_glob, (str, Path)) else list(path_or_glob)
-    files = _parquet_files(paths, table)
+    status = _jobs(paths)
+    bad = status[status["status"] != "complete"]
+    if len(bad) and failed == "raise":
+        raise RuntimeError(f"{len(bad)} of {len(status)} jobs are not complete:\n{_describe(bad)}")
+    complete = [Path(d) for d in status.loc[status["status"] == "complete", "run_dir"]]
+    files = sorted({*(d / f"{table}.parquet" for d in complete if (d / f"{table}.parquet").is_file()),
+                    *(f for f in _parquet_files(paths, table) if f.parent not in set(map(Path, bad["run_dir"])))})
     if not files:
-        raise FileNotFoundError(f"no {table}.parquet under {[str(p) for p in paths]}")
+        listing = f"; {len(bad)} job(s) not complete:\n{_describe(bad)}" if len(bad) else ""
+        raise FileNotFoundError(f"no {table}.parquet under {[str(p) for p in paths]}{listing}")
+    if len(bad) and failed == "warn":
+        warnings.warn(f"{len(bad)} of {len(status)} jobs are not complete and are not in the table "
+                      f"(df.attrs['failed_jobs']):\n{_describe(bad)}", FailedJobsWarning, stacklevel=2)
     frames = []
     for f in files:
         df = pd.read_parquet(f)
@@ -139,4 +152,8 @@ def load(path_or_glob, table: str = "episodes") -> pd.DataFrame:
                 df[k] = v
         df["run_dir"] = str(run_dir)
         frames.append(df)
-    return pd.concat(frames, ignore_index=True)
+    out = pd.concat(frames, ignore_index=True)
+    keep = [c for c in bad.columns if c not in ("episodes_done", "episodes_total", "chunks_done", "chunks_total")]
+    out.attrs["failed_jobs"] = [{k: (None if pd.isna(v) else v) for k, v in r.items()}
+                                for r in bad[keep].astype(object).to_dict("records")]
+    return out

@@ -1,0 +1,110 @@
+"""Sweeps through Hydra's launchers (conf/hydra/launcher/), combined by ``kmfjax.results.load``.
+
+Each sweep runs the ``kmfjax`` command in a subprocess at the suite's smoke size, so its jobs
+load the episode program the other tests compiled from the session's compilation cache
+(conftest.py). joblib runs the jobs in 2 worker processes; ``submitit_local`` runs every job
+in a process of its own through submitit, the code path of ``hydra/launcher=slurm``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from kmfjax import job_status, results
+
+from conftest import SMALL
+
+SEEDS = ["seed=0,1,2,3"]
+
+
+def _sweep(sweep_dir, *overrides, check=True):
+    cmd = [sys.executable, "-m", "kmfjax.cli", "-m", "experiment=robustness", *SMALL, *overrides,
+           f"hydra.sweep.dir={sweep_dir}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def _assert_four_complete_runs(sweep_dir):
+    table = job_status.jobs(sweep_dir)
+    assert list(table["status"]) == ["complete"] * 4, table
+    assert list(table["job"]) == [0, 1, 2, 3]
+    df = results.load(sweep_dir, failed="raise")
+    assert df.attrs["failed_jobs"] == []
+    # all 4 runs, the swept seed as a column, 2 episodes each
+    assert df["run_dir"].nunique() == 4
+    assert df.groupby("run_dir")["seed"].agg(lambda s: tuple(sorted(set(s)))).sort_values().tolist() == [
+        (0,), (1,), (2,), (3,)]
+    assert df.groupby("seed").size().to_dict() == {0: 2, 1: 2, 2: 2, 3: 2}
+    # different seeds are different targets: not one run copied four times
+    assert df.groupby("seed")["final_dist_max"].first().nunique() == 4
+    assert len(results.load(sweep_dir, table="steps")) > 0
+
+
+@pytest.mark.slow
+def test_joblib_launcher_runs_four_jobs_in_parallel_workers(tmp_path):
+    d = tmp_path / "joblib"
+    proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *SEEDS)
+    assert "Joblib.Parallel(n_jobs=2,backend=loky" in proc.stdout + proc.stderr
+    _assert_four_complete_runs(d)
+
+
+@pytest.mark.slow
+def test_submitit_local_launcher_runs_four_jobs(tmp_path):
+    d = tmp_path / "submitit"
+    _sweep(d, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=30", *SEEDS)
+    assert (d / ".submitit").is_dir()  # submitit ran the jobs, not the basic launcher
+    _assert_four_complete_runs(d)
+
+
+@pytest.mark.slow
+def test_a_failed_job_is_listed_and_the_others_are_intact(tmp_path):
+    d = tmp_path / "failing"
+    proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", "sigma=0.03,-1", check=False)
+    assert proc.returncode != 0  # Hydra reports the failure too
+    table = job_status.jobs(d)
+    assert len(table) == 4
+    failed = table[table["status"] == "failed"]
+    assert sorted(failed["sigma"]) == [-1.0, -1.0]
+    assert all(e.startswith("ConfigError: sigma:") for e in failed["error"])
+    assert (table.loc[table["status"] == "complete", "sigma"] == 0.03).all()
+    with pytest.warns(results.FailedJobsWarning, match=r"2 of 4 jobs are not complete"):
+        df = results.load(d)
+    assert sorted(j["sigma"] for j in df.attrs["failed_jobs"]) == [-1.0, -1.0]
+    assert all(j["status"] == "failed" for j in df.attrs["failed_jobs"])
+    # the complete jobs are whole: every episode of both seeds, with the valid sigma
+    assert df.groupby("seed").size().to_dict() == {0: 2, 1: 2}
+    assert (df["sigma"] == 0.03).all()
+    with pytest.raises(RuntimeError, match="2 of 4 jobs are not complete"):
+        results.load(d, failed="raise")
+
+
+def test_jobs_the_basic_launcher_never_started_are_listed(tmp_path):
+    # The basic launcher in batches of one: the first job fails (before anything compiles), so
+    # Hydra stops and the other three jobs of the grid never get a run directory.
+    d = tmp_path / "stopped"
+    proc = _sweep(d, "hydra.sweeper.max_batch_size=1", "sigma=-1,0.03", "seed=0,1", check=False)
+    assert proc.returncode != 0
+    table = job_status.jobs(d)
+    assert list(table["status"]) == ["failed", "not_started", "not_started", "not_started"]
+    assert list(table["job"]) == [0, 1, 2, 3]
+    assert table["sigma"].tolist() == [-1.0, -1.0, 0.03, 0.03] and table["seed"].tolist() == [0, 1, 0, 1]
+    with pytest.raises(FileNotFoundError, match="4 job"):
+        results.load(d)
+
+
+def test_an_unfinished_run_is_listed_with_its_progress(tmp_path):
+    run = tmp_path / "killed"
+    run.mkdir()
+    (run / "manifest.json").write_text(json.dumps({"cells": 2, "episodes": 10, "total_chunks": 4, "chunks": {
+        "c0000_e000000000": {"cell": 0, "start": 0, "stop": 5, "wall_s": 1.0, "attempt": 1}}}))
+    row = job_status.jobs(run).iloc[0]
+    assert (row["status"], row["episodes_done"], row["episodes_total"], row["chunks_done"], row["chunks_total"]) == (
+        "unfinished", 5, 20, 1, 4)
+    assert pd.isna(row["job"])
