@@ -189,3 +189,33 @@ def _natural_key(path: str):
     """Sort ``.../2`` before ``.../10``."""
     p = Path(path)
     return (str(p.parent), int(p.name) if p.name.isdigit() else float("inf"), p.name)
+
+
+def main(argv=None) -> int:
+    """``kmfjax-jobs DIR...``: print the jobs of run or sweep directories and how each ended.
+
+    Exit status 0 when every job is complete, 1 when some are not, 2 when there are no jobs.
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="kmfjax-jobs", description=main.__doc__.splitlines()[0])
+    ap.add_argument("paths", nargs="+", help="run or sweep directories, or globs")
+    ap.add_argument("--not-complete", action="store_true", help="list only the jobs that are not complete")
+    ap.add_argument("--width", type=int, default=80, help="cut error messages to this many characters")
+    args = ap.parse_args(argv)
+    table = jobs(args.paths)
+    if table.empty:
+        print(f"no runs under {' '.join(args.paths)}")
+        return 2
+    counts = table["status"].value_counts()
+    shown = table[table["status"] != "complete"] if args.not_complete else table
+    cut = [e if e is None or len(e) <= args.width else e[: args.width - 3] + "..." for e in shown["error"]]
+    shown = shown.assign(error=pd.Series(cut, index=shown.index, dtype=object).fillna("").astype(str))
+    with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250):
+        print(shown.drop(columns=["chunks_done", "chunks_total"]).to_string(index=False))
+    print(f"{len(table)} jobs: " + ", ".join(f"{int(counts[s])} {s}" for s in STATUSES if counts.get(s, 0)))
+    return 0 if counts.get("complete", 0) == len(table) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

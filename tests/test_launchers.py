@@ -9,6 +9,7 @@ in a process of its own through submitit, the code path of ``hydra/launcher=slur
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -108,3 +109,36 @@ def test_an_unfinished_run_is_listed_with_its_progress(tmp_path):
     assert (row["status"], row["episodes_done"], row["episodes_total"], row["chunks_done"], row["chunks_total"]) == (
         "unfinished", 5, 20, 1, 4)
     assert pd.isna(row["job"])
+
+
+def test_slurm_launcher_submits_an_array_with_the_overridden_settings(tmp_path):
+    # No Slurm here: stand-ins for `srun` (submitit looks for it) and `sbatch` (keeps the
+    # submission file submitit wrote, then refuses it), so the test sees what a cluster would get.
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "srun").write_text("#!/bin/sh\nexit 1\n")
+    (bin_dir / "sbatch").write_text('#!/bin/sh\ncp "$1" "$SBATCH_COPY"\necho "sbatch: error: not a cluster" >&2\nexit 1\n')
+    for f in bin_dir.iterdir():
+        f.chmod(0o755)
+    copy, d = tmp_path / "submitted.sh", tmp_path / "slurm"
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "SBATCH_COPY": str(copy)}
+    cmd = [sys.executable, "-m", "kmfjax.cli", "-m", "hydra/launcher=slurm", "hydra.launcher.partition=gpu",
+           "hydra.launcher.gpus_per_task=2", "hydra.launcher.timeout_min=120", "hydra.launcher.array_parallelism=3",
+           "experiment=smoke", *SEEDS, f"hydra.sweep.dir={d}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode != 0 and "not a cluster" in proc.stderr
+    flags = {line.split()[1] for line in copy.read_text().splitlines() if line.startswith("#SBATCH")}
+    assert {"--array=0-3%3", "--partition=gpu", "--gpus-per-task=2", "--time=120", "--cpus-per-task=8",
+            "--mem=64GB"} <= flags
+    # nothing ran: the sweep's four jobs are listed as not started
+    assert list(job_status.jobs(d)["status"]) == ["not_started"] * 4
+
+
+def test_kmfjax_jobs_command(tmp_path, capsys):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "error.json").write_text(json.dumps({"type": "ConfigError", "message": "controller.k: must be >= 1, got 0"}))
+    assert job_status.main([str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "ConfigError: controller.k: must be >= 1, got 0" in out and "1 jobs: 1 failed" in out
+    assert job_status.main([str(tmp_path / "nothing")]) == 2
