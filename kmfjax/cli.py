@@ -32,8 +32,8 @@ log = logging.getLogger("kmfjax")
 
 # conf/hydra/launcher/joblib.yaml shares its name with the plugin's structured config, so Hydra
 # checks it against that schema (typos in hydra.launcher.* fail) and says the matching is deprecated.
-warnings.filterwarnings("ignore", message=r"\s*'hydra/launcher/joblib' is validated against ConfigStore schema",
-                        category=UserWarning)
+_SCHEMA_MATCHING = r"\s*'hydra/launcher/joblib' is validated against ConfigStore schema"
+warnings.filterwarnings("ignore", message=_SCHEMA_MATCHING, category=UserWarning)
 
 # `${kmfjax.jobs_at_once:N}`: one job per GPU of this machine (N without GPUs); the joblib launcher's n_jobs.
 OmegaConf.register_new_resolver("kmfjax.jobs_at_once", gpu_slots.jobs_at_once, replace=True)
@@ -52,7 +52,8 @@ def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
     from hydra import initialize_config_dir
 
     schema.register()
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_SCHEMA_MATCHING, category=UserWarning)
         return _compose(config_name="config", overrides=list(overrides), return_hydra_config=return_hydra)
 
 

@@ -3,7 +3,10 @@
 Each sweep runs the ``kmfjax`` command in a subprocess at the suite's smoke size, so its jobs
 load the episode program the other tests compiled from the session's compilation cache
 (conftest.py). joblib runs the jobs in 2 worker processes; ``submitit_local`` runs every job
-in a process of its own through submitit, the code path of ``hydra/launcher=slurm``.
+in a process of its own through submitit, the code path of ``hydra/launcher=slurm``. The
+failed-job test runs the basic launcher in the test process (the way a failing job is
+recorded and reported does not depend on the launcher: ``kmfjax.cli.app`` writes
+``error.json`` and ``kmfjax.job_status`` reads the run directories).
 """
 
 from __future__ import annotations
@@ -12,13 +15,14 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from kmfjax import job_status, results
 
-from conftest import SMALL
+from conftest import SMALL, _multirun
 
 SEEDS = ["seed=0,1,2,3"]
 
@@ -64,16 +68,19 @@ def test_submitit_local_launcher_runs_four_jobs(tmp_path):
     _assert_four_complete_runs(d)
 
 
-@pytest.mark.slow
-def test_a_failed_job_is_listed_and_the_others_are_intact(tmp_path):
+@pytest.mark.xdist_group("runs")  # in the process of the experiment tests, whose compiled episodes it reuses
+def test_a_failed_job_is_listed_and_the_others_are_intact(tmp_path, paper_runs):
+    # The basic launcher in this process: seed 0 and 1, each with a valid sigma and an injected bad one.
     d = tmp_path / "failing"
-    proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "seed=0,1", "sigma=0.03,-1", check=False)
-    assert proc.returncode != 0  # Hydra reports the failure too
+    with pytest.raises(SystemExit) as exit_:  # Hydra reports the failure too, once all jobs have run
+        _multirun(["experiment=robustness", *SMALL, "seed=0,1", "sigma=0.03,-1"], d)
+    assert exit_.value.code != 0
     table = job_status.jobs(d)
-    assert len(table) == 4
+    assert list(table["job"]) == [0, 1, 2, 3]
     failed = table[table["status"] == "failed"]
     assert sorted(failed["sigma"]) == [-1.0, -1.0]
     assert all(e.startswith("ConfigError: sigma:") for e in failed["error"])
+    assert all((Path(r) / "error.json").is_file() for r in failed["run_dir"])
     assert (table.loc[table["status"] == "complete", "sigma"] == 0.03).all()
     with pytest.warns(results.FailedJobsWarning, match=r"2 of 4 jobs are not complete"):
         df = results.load(d)
