@@ -115,17 +115,18 @@ def app(cfg: DictConfig) -> dict:
 
     Under the joblib launcher the job first claims its GPU(s) (``kmfjax.gpu_slots``). A job
     that raises leaves ``error.json`` (type, message, traceback) in its run directory and
-    re-raises, so Hydra reports it too; a later successful run of it removes the file.
+    re-raises, so Hydra reports it too; running the job again removes the file when it starts
+    (while it runs, ``kmfjax.jobs`` lists it as unfinished).
     """
     hc = HydraConfig.get()
     out = Path(hc.runtime.output_dir)
+    (out / ERROR_FILE).unlink(missing_ok=True)
     try:
         _pin_gpus(hc)
         summary = experiment.run(cfg, out)
     except Exception as e:
         _record_failure(out, e)
         raise
-    (out / ERROR_FILE).unlink(missing_ok=True)
     return summary
 
 

@@ -91,6 +91,13 @@ def test_a_failed_job_is_listed_and_the_others_are_intact(tmp_path, paper_runs):
     assert (df["sigma"] == 0.03).all()
     with pytest.raises(RuntimeError, match="2 of 4 jobs are not complete"):
         results.load(d, failed="raise")
+    # The same sweep again into the same directory: the complete jobs are not run again, the
+    # failed ones run (and fail) again.
+    done = {r: (Path(r) / "episodes.parquet").stat().st_mtime_ns for r in table.loc[table["status"] == "complete", "run_dir"]}
+    with pytest.raises(SystemExit):
+        _multirun(["experiment=robustness", *SMALL, "seed=0,1", "sigma=0.03,-1"], d)
+    assert {r: (Path(r) / "episodes.parquet").stat().st_mtime_ns for r in done} == done
+    assert list(job_status.jobs(d)["status"]) == list(table["status"])
 
 
 def test_jobs_the_basic_launcher_never_started_are_listed(tmp_path):
