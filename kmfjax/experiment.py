@@ -425,9 +425,9 @@ def run(cfg, out_dir) -> dict:
             bar.set_postfix_str(f"{cell.arrangement} dof={cell.dof} {cell.task}", refresh=False)
             c = None
             for chunk in pending:
-                if c is None:  # the plants once per cell, the tasks per chunk
+                if c is None:  # the plants once per cell, random tasks per chunk (named ones are the same)
                     c = cell_inputs(cfg, p, cell, key, start=chunk.start, count=size)
-                else:
+                elif cell.task == "random":
                     final = c.plant if c.plant_after is None else c.plant_after
                     tasks, target_id = _cell_tasks(cfg, cell, c.robot, final, key, chunk.start, size)
                     c = dataclasses.replace(c, tasks=tasks, target_id=target_id)

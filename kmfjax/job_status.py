@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["jobs", "run_overrides", "STATUSES", "ERROR_FILE"]
+__all__ = ["jobs", "run_overrides", "parse_overrides", "expand", "STATUSES", "ERROR_FILE"]
 
 #: How a job can end (the ``status`` column of :func:`jobs`).
 STATUSES = ("complete", "failed", "unfinished", "not_started")
@@ -80,12 +80,14 @@ def _job_num(run_dir: Path):
     return int(num) if isinstance(num, int) else None
 
 
-def _folders(paths) -> list[Path]:
-    """The folders ``paths`` name (globs expanded)."""
+def expand(paths) -> list[Path]:
+    """The paths ``paths`` (one path or glob, or a list of them) name, globs expanded (``**`` too), in order."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
     out = []
     for p in map(str, paths):
         out += [Path(m) for m in (sorted(_glob.glob(p, recursive=True)) if any(ch in p for ch in "*?[") else [p])]
-    return [m for m in out if m.is_dir()]
+    return out
 
 
 def _under(folders: list[Path], marker: str) -> set[Path]:
@@ -156,8 +158,7 @@ def jobs(path_or_glob) -> pd.DataFrame:
     Jobs of a sweep's grid with no run directory are rows with status
     ``not_started`` and the directory they would have had.
     """
-    paths = [path_or_glob] if isinstance(path_or_glob, (str, Path)) else list(path_or_glob)
-    folders = _folders(paths)
+    folders = [m for m in expand(path_or_glob) if m.is_dir()]
     rows, seen = [], set()
     for d in _run_dirs(folders):
         rows.append({"job": _job_num(d), **_status(d), "run_dir": str(d), **run_overrides(d)})
@@ -166,7 +167,7 @@ def jobs(path_or_glob) -> pd.DataFrame:
         grid = _grid(sweep)
         if grid is None:
             continue
-        nums = {_job_num(Path(r["run_dir"])) for r in rows if Path(r["run_dir"]).resolve().parent == sweep.resolve()}
+        nums = {r["job"] for r in rows if Path(r["run_dir"]).resolve().parent == sweep.resolve()}
         for num, overrides in enumerate(grid):
             if num in nums or (sweep / str(num)).resolve() in seen:
                 continue

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import glob as _glob
 import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -11,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from .controller import PHASES, REASONS
+from .job_status import expand
 from .job_status import jobs as _jobs
 from .job_status import run_overrides
 
@@ -84,15 +84,11 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
 
 def _parquet_files(paths: Iterable, table: str) -> list[Path]:
     files = []
-    for p in paths:
-        p = str(p)
-        matches = sorted(_glob.glob(p, recursive=True)) if any(ch in p for ch in "*?[") else [p]
-        for m in matches:
-            m = Path(m)
-            if m.is_dir():
-                files += sorted(m.rglob(f"{table}.parquet"))
-            elif m.is_file() and m.suffix == ".parquet":
-                files.append(m)
+    for m in expand(paths):
+        if m.is_dir():
+            files += sorted(m.rglob(f"{table}.parquet"))
+        elif m.is_file() and m.suffix == ".parquet":
+            files.append(m)
     return sorted(set(files))
 
 
@@ -134,9 +130,8 @@ def load(path_or_glob, table: str = "episodes", failed: str = "warn") -> pd.Data
     bad = status[status["status"] != "complete"]
     if len(bad) and failed == "raise":
         raise RuntimeError(f"{len(bad)} of {len(status)} jobs are not complete:\n{_describe(bad)}")
-    complete = [Path(d) for d in status.loc[status["status"] == "complete", "run_dir"]]
-    files = sorted({*(d / f"{table}.parquet" for d in complete if (d / f"{table}.parquet").is_file()),
-                    *(f for f in _parquet_files(paths, table) if f.parent not in set(map(Path, bad["run_dir"])))})
+    skip = set(map(Path, bad["run_dir"]))  # complete runs (and parquet files named by path) are read
+    files = [f for f in _parquet_files(paths, table) if f.parent not in skip]
     if not files:
         listing = f"; {len(bad)} job(s) not complete:\n{_describe(bad)}" if len(bad) else ""
         raise FileNotFoundError(f"no {table}.parquet under {[str(p) for p in paths]}{listing}")
