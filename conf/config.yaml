@@ -10,6 +10,7 @@ defaults:
   - task: random
   - arrangement: robot_sites
   - scenario: nominal
+  - tracker: null
   - _self_
   - experiment: null
   - override hydra/output: kmfjax

@@ -5,6 +5,8 @@
     python experiments/bench.py --quick                  # tiny smoke run (the test suite)
     python experiments/bench.py --robustness             # also: the full robustness experiment, timed
     python experiments/bench.py --memory 1000,10000      # also: peak RSS of runs of 1,000 and 10,000 episodes
+    python experiments/bench.py --controllers kmf,kmf_paper --plants kinematic --reference 0 --split-batch 0
+                                                         # per-step cost of controller configs side by side
 
 The workload is the robustness experiment's (continuum9, 3 control points at
 links 3, 6, 9, random targets, budget 150, the default KMF controller). Tables:
@@ -54,7 +56,7 @@ from kmfjax.engine import n_iterations, run_episodes
 from kmfjax.experiment import cell_inputs, plan
 from kmfjax.memory import Memory, nearest_fused
 from kmfjax.plant import actuate, observe, poses_at, reset
-from kmfjax.regression import dqreg_fused
+from kmfjax.regression import dqreg_command, dqreg_fused
 
 
 def device_name() -> str:
@@ -129,7 +131,8 @@ def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
     act = jax.random.uniform(k3, (B, C, m), minval=-cfg.tau, maxval=cfg.tau)
     pose = many(qc)
     mem = Memory(pose=pose, disp=dq_rel(pose, many(qc + act)), act=act,
-                 valid=jnp.ones((B, C), bool), head=jnp.zeros((B,), jnp.int32))
+                 valid=jnp.ones((B, C), bool), head=jnp.zeros((B,), jnp.int32),
+                 stamp=jnp.zeros((B, C), jnp.int32), source=jnp.zeros((B, C), jnp.int32))
     obs = many(q0[:, None])[:, 0]
     targets = many((q0 + jax.random.uniform(k4, (B, m), minval=-0.3, maxval=0.3))[:, None])[:, 0]
 
@@ -138,18 +141,23 @@ def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
         return jnp.swapaxes(mem.disp[idx], 0, 1), mem.act[idx], mask
 
     search_b = jax.jit(jax.vmap(search))
-    psi, _, mask = search_b(mem, obs)
+    psi, A, mask = search_b(mem, obs)
     dist = dq_dist(obs, targets)
     desired = dq_rel(obs, sclerp(obs, targets, jnp.minimum(1.0, cfg.step_size / dist)))
-    regress = jax.jit(jax.vmap(lambda D, Q, mk: dqreg_fused(D, Q, cfg.regression, mask=mk)[0]))
+    if cfg.weights == "least_norm":  # the command regression (the controller's, on the same inputs)
+        regress = jax.jit(jax.vmap(lambda D, Q, mk, Ak: dqreg_command(D, Q, Ak, cfg.regression, bound=cfg.max_joint_step,
+                                                                      ridge=cfg.lift_ridge, mask=mk)[0]))
+        t_reg = _timed(regress, desired, psi, mask, A)
+    else:
+        regress = jax.jit(jax.vmap(lambda D, Q, mk: dqreg_fused(D, Q, cfg.regression, mask=mk)[0]))
+        t_reg = _timed(regress, desired, psi, mask)
     states = jax.vmap(lambda q: reset(plant, q))(q0)
     b = jax.random.uniform(k4, (B, m), minval=-cfg.tau, maxval=cfg.tau)
     step_plant = jax.jit(jax.vmap(lambda s, b: observe(plant, actuate(plant, s, b))))
-    t_reg = _timed(regress, desired, psi, mask)
     t_search = _timed(search_b, mem, obs)
     t_plant = _timed(step_plant, states, b)
     book = full_step_s - t_reg - t_search - t_plant
-    rows = [("regression (fused, Eq. 29)", t_reg), ("neighbour search", t_search), ("plant (actuate + observe)", t_plant),
+    rows = [(f"regression (fused, Eq. 29; {cfg.weights} weights)", t_reg), ("neighbour search", t_search), ("plant (actuate + observe)", t_plant),
             ("bookkeeping (the rest)", book), ("full engine step", full_step_s)]
     df = pd.DataFrame(rows, columns=["part", "ms/step"])
     df["ms/step"] *= 1e3
@@ -192,6 +200,9 @@ def main(argv=None):
                     "(chunks of --robustness-chunk), e.g. 1000,10000")
     ap.add_argument("--memory-budget", type=int, help="step budget of those runs (default: the experiment's 150)")
     ap.add_argument("--quick", action="store_true", help="kinematic batch 2, budget 30, 1 reference episode")
+    ap.add_argument("--controllers", default="kmf", help="comma-separated controller configs (conf/controller); "
+                    "the batch sweep runs each, the first also for the reference and the split, and prints the "
+                    "ratio of their per-step costs")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
     batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
@@ -220,30 +231,48 @@ def main(argv=None):
 
     other = batches if args.quick or not args.dynamic_batches else [int(b) for b in args.dynamic_batches.split(",")]
 
-    def sweep_plant(plant):
+    controllers = args.controllers.split(",")
+
+    def sweep_plant(plant, controller=controllers[0]):
         sizes = batches if plant == "kinematic" else other
-        cfg, p, c, key = workload([f"plant={plant}", *extra], max(sizes))
+        cfg, p, c, key = workload([f"plant={plant}", f"controller={controller}", *extra], max(sizes))
         for B in sizes:
-            r = {"plant": plant, **time_batch(p, c, key, B)}
+            r = {"plant": plant, "controller": controller, **time_batch(p, c, key, B)}
             rows.append(r)
-            print(f"  {plant:9s} batch {B:6d}: {r['episodes/s']:9.1f} episodes/s, {r['steps/s']:10.1f} steps/s, "
+            print(f"  {plant:9s} {controller:10s} batch {B:6d}: {r['episodes/s']:9.1f} episodes/s, "
+                  f"{r['steps/s']:10.1f} steps/s, {r['iterations/s']:10.1f} iterations/s, "
                   f"compile {r['compile_s']:.1f} s, peak {r['peak_MB']:.0f} MB", flush=True)
             if args.out:
                 pd.DataFrame(rows).to_csv(f"{args.out}_sweep.csv", index=False)
-        best[plant] = max((r for r in rows if r["plant"] == plant), key=lambda r: r["episodes/s"])
+        if controller == controllers[0]:
+            best[plant] = max((r for r in rows if r["plant"] == plant and r["controller"] == controller),
+                              key=lambda r: r["episodes/s"])
         return cfg, p, c, key
 
     # The kinematic plant first: the reference and the step split compare with it.
     ordered = sorted(plants, key=lambda x: x != "kinematic")
     first = sweep_plant(ordered[0])
+    for other_controller in controllers[1:]:
+        sweep_plant(ordered[0], other_controller)
+    if len(controllers) > 1:
+        df = pd.DataFrame([r for r in rows if r["plant"] == ordered[0]])
+        wide = df.pivot(index="batch", columns="controller", values="iterations/s")[controllers]
+        for c_name in controllers[1:]:
+            wide[f"cost {controllers[0]} / {c_name}"] = wide[c_name] / wide[controllers[0]]
+        print(f"\nPer-step cost side by side ({ordered[0]} plant; iterations/s, and the cost ratio = "
+              f"the other's iterations/s / {controllers[0]}'s):")
+        print(wide.to_string(float_format="{:.4g}".format), flush=True)
     cfg, p, c, key = first if ordered[0] == "kinematic" else workload(["plant=kinematic", *extra], max(batches))
     R = 1 if args.quick else args.reference
     if R > 0:
         tasks = _take(c.tasks, R)
+        # The reference implements the paper's controller (kmf_paper), whatever the engine runs.
+        paper = plan(kmfjax.compose(["experiment=robustness", "controller=kmf_paper", *extra])).controller
         t0 = time.perf_counter()
-        ref = reference.run_episodes(c.robot, tasks, c.S, p.controller, seed=int(cfg.seed))
+        ref = reference.run_episodes(c.robot, tasks, c.S, paper, seed=int(cfg.seed))
         wall = time.perf_counter() - t0
-        print(f"\nReference (NumPy + SciPy SLSQP + C MuJoCo, sequential) on the first {R} targets:")
+        print(f"\nReference (NumPy + SciPy SLSQP + C MuJoCo, sequential; the paper's controller, kmf_paper) on the "
+              f"first {R} targets:")
         print(f"  {R / wall:.4g} episodes/s, {ref['steps'].sum() / wall:.4g} controller steps/s, "
               f"success {ref['success'].mean():.3f}, median steps {np.median(ref['steps']):.0f}")
         if "kinematic" in best:

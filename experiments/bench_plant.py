@@ -2,6 +2,15 @@
 
     python experiments/bench_plant.py            # both tables
     python experiments/bench_plant.py --quick    # small smoke run
+    python experiments/bench_plant.py --scenarios nominal gravity soft_servo friction joint_limits
+
+``--scenarios``: what each scenario's plant does to the joints of continuum9
+(3 control points), in the numbers its YAML states: the static gravity sag
+at home (largest joint deflection, tip displacement), and the response to a
+step command of 0.02 rad on every joint from rest at home: the share of the
+step done after one controller step, the controller steps until every joint
+stays within 5% of the step, the overshoot, and the damping ratio estimated
+from it (``-ln(os) / sqrt(pi^2 + ln(os)^2)``; 1 without overshoot).
 
 Table 1: for position-servo gains ``kp``, joint damping and timestep, the
 number of physics substeps after which a step command of 0.1 rad on every
@@ -116,6 +125,61 @@ def throughput_table(batches, repeats: int):
         print(row + f"{compile_s:>11.1f}", flush=True)
 
 
+def scenario_table(names, settle_steps: int = 200, horizon: int = 40, step: float = 0.02):
+    from kmfjax import experiment
+    from kmfjax.cli import compose
+
+    print(f"Scenario plants (continuum9, 3 points): gravity sag at home after {settle_steps} controller steps, and a "
+          f"{step} rad step on every joint")
+    print(f"{'scenario':<14}{'mode':<10}{'kp':>8}{'damping':>9}{'sub':>5}{'dt s':>7}{'sag rad':>9}{'tip mm':>8}"
+          f"{'1st step':>9}{'settle':>7}{'overshoot':>10}{'zeta':>6}")
+    rows = []
+    for name in names:
+        # "gravity+plant.kp=1e4+robot.link_mass=2": a scenario with overrides
+        scenario, *more = name.split("+")
+        cfg = compose(["experiment=robustness", f"scenario={scenario}", "episodes=1", "progress=false", *more])
+        p = experiment.plan(cfg)
+        c = experiment.cell_inputs(cfg, p, p.cells[0], jax.random.key(0))
+        plant = c.plant
+        home = jnp.asarray(c.robot.home, jnp.float32)
+
+        @jax.jit
+        def settle(s):
+            def one(st, _):
+                return actuate(plant, st, jnp.zeros_like(st.command)), None
+            return jax.lax.scan(one, s, None, length=settle_steps)[0]
+
+        @jax.jit
+        def respond(s):
+            def one(st, i):
+                st = actuate(plant, st, jnp.where(i == 0, step, 0.0) * jnp.ones_like(st.command))
+                return st, st.data.qpos[plant.qpos_adr]
+            return jax.lax.scan(one, s, jnp.arange(horizon))[1]
+
+        s0 = reset(plant, home)
+        rest = settle(s0)
+        q_rest = np.asarray(rest.data.qpos[plant.qpos_adr])
+        sag = float(np.max(np.abs(q_rest - np.asarray(home))))
+        tip = float(np.linalg.norm(np.asarray(rest.data.site_xpos[plant.site_ids[-1]])
+                                   - np.asarray(s0.data.site_xpos[plant.site_ids[-1]]))) * 1e3
+        q = np.asarray(respond(rest)) - q_rest[None]  # (horizon, m): the move of each joint
+        frac = q / step
+        first = float(np.min(frac[0]))
+        ok = np.all(np.abs(frac - 1.0) <= 0.05, axis=1)
+        settle_at = next((i + 1 for i in range(horizon) if ok[i:].all()), -1)
+        over = float(max(np.max(frac) - 1.0, 0.0))
+        zeta = 1.0 if over <= 1e-3 else float(-np.log(over) / np.sqrt(np.pi**2 + np.log(over) ** 2))
+        pc = p.plant
+        dt = float(plant.model.opt.timestep) * plant.substeps
+        kp = float(plant.model.actuator_gainprm[0, 0]) if pc.mode != "kinematic" else float("nan")
+        damping = float(plant.model.dof_damping[0])
+        rows.append({"scenario": name, "kp": kp, "damping": damping, "substeps": plant.substeps, "dt": dt, "sag_rad": sag, "tip_mm": tip, "first_step": first, "settle_steps": settle_at,
+                     "overshoot": over, "zeta": zeta})
+        print(f"{name:<14.14}{pc.mode:<10}{kp:>8.3g}{damping:>9.3g}{plant.substeps:>5}{dt:>7.3f}{sag:>9.2g}{tip:>8.2f}"
+              f"{first:>9.2f}{settle_at:>7}{over:>10.2f}{zeta:>6.2f}", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024])
@@ -123,7 +187,11 @@ def main(argv=None):
     ap.add_argument("--horizon", type=int, default=30)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--skip-settling", action="store_true")
+    ap.add_argument("--scenarios", nargs="+", help="only the scenario table, for these scenarios")
     args = ap.parse_args(argv)
+    if args.scenarios:
+        scenario_table(args.scenarios)
+        return
     if args.quick:
         args.batches, args.repeats, args.horizon = [1, 8], 2, 10
     if not args.skip_settling:

@@ -35,8 +35,10 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from .controller import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from .controller import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
+from .termination import (Confirmation, check_confirm, confirm, fill_missing, frames_to_confirm, init_confirmation,
+                          missing, pose_noise)
 
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
 
@@ -50,12 +52,14 @@ class _StepConfig:
     step_size: float = 0.08
     damping: float = 0.02
     max_joint_step: float = 0.1
+    confirm: int = 3
 
     def __post_init__(self):
         def bad(key, msg):
             raise ValueError(f"controller.{key} {msg}")
 
         check_episode_settings(self)
+        check_confirm(self.confirm)
         if not self.damping >= 0:
             bad("damping", f"must be >= 0, got {self.damping}")
         if not self.max_joint_step > 0:
@@ -100,6 +104,9 @@ class BaselineState:
     last_b: jax.Array
     last_pose: jax.Array
     has_last: jax.Array
+    confirmation: Confirmation
+    noise_floor: jax.Array
+    confirm_frames: jax.Array
     success: jax.Array
     reason: jax.Array
     key: jax.Array
@@ -138,7 +145,8 @@ def model_jacobian(plant, q: jax.Array) -> jax.Array:
     return J.reshape(-1, q.shape[0]).astype(q.dtype)
 
 
-def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32) -> BaselineState:
+def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tracker_noise=(0.0, 0.0), settles=False) -> BaselineState:
+    """Initial state; ``tracker_noise`` as for KMF (``kmfjax.controller.init``): the shared termination uses it."""
     n, m = int(n_points), int(n_actuators)
     if S is None:
         raise ValueError("the baselines need the actuator mask S (n, m) (the oracle assignment)")
@@ -155,6 +163,9 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32) -> 
         last_b=jnp.zeros((m,), dtype),
         last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
         has_last=jnp.asarray(False),
+        confirmation=init_confirmation(n, dtype),
+        noise_floor=pose_noise(jnp.asarray(tracker_noise, dtype)).astype(dtype),
+        confirm_frames=frames_to_confirm(config.confirm, pose_noise(jnp.asarray(tracker_noise, dtype)), settles),
         success=jnp.asarray(False),
         reason=i32(REASON_NONE),
         key=key,
@@ -168,10 +179,14 @@ def _dls_step(J, e, damping, max_step):
 
 
 def step(config, state: BaselineState, observation, targets, joints=None, model=None):
-    """One step: ``(state, b (m,), info)``; ``joints`` and ``model`` are used by DLS only."""
+    """One step: ``(state, b (m,), info)``; ``joints`` and ``model`` are used by DLS only.
+
+    A frame with a control point missing (NaN) is a hold, as for KMF (``kmfjax.termination``).
+    """
     n, m = state.S.shape
     dtype = state.S.dtype
-    obs = observation.astype(dtype)
+    seen = ~jnp.any(missing(observation.astype(dtype)))
+    obs = fill_missing(observation.astype(dtype), state.last_pose)
     targets = targets.astype(dtype)
     finished = state.phase == DONE
     active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
@@ -189,17 +204,20 @@ def step(config, state: BaselineState, observation, targets, joints=None, model=
         J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
         J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
 
-    dist = dq_dist(obs, targets)
-    reached = jnp.all(dist < config.sigma)
-    numerical = ~jnp.all(jnp.isfinite(obs)) | ~jnp.all(jnp.isfinite(J))
-    out_of_budget = state.steps >= config.budget
-
     # Probes first (Broyden): one per active actuator, inactive ones skipped without a step.
     probing = jnp.asarray(False)
     probe_index = state.probe_index
     if broyden:
         j = jnp.clip(probe_index, 0, m - 1)
         probing = probe_index < m
+
+    dist = dq_dist(obs, targets)
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+                                                   state.confirm_frames, seen & ~probing)
+    numerical = ~jnp.all(jnp.isfinite(J))
+    out_of_budget = state.steps >= config.budget
+
+    if broyden:
         b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
         probe_index = probe_index + probing.astype(jnp.int32)
 
@@ -233,10 +251,26 @@ def step(config, state: BaselineState, observation, targets, joints=None, model=
         last_b=b,
         last_pose=obs,
         has_last=sent,
+        confirmation=confirmation,
+        noise_floor=state.noise_floor,
+        confirm_frames=state.confirm_frames,
         success=reached & ~numerical & ~probing,
         reason=reason.astype(jnp.int32),
         key=state.key,
     )
+    # A hold (a point missing, or confirming success): learn nothing, count the step; out of
+    # budget, stop.
+    pause = ~seen | confirming
+    held = dataclasses.replace(
+        state,
+        confirmation=confirmation,
+        phase=jnp.where(out_of_budget, DONE, state.phase).astype(jnp.int32),
+        steps=state.steps + (~out_of_budget).astype(jnp.int32),
+        reason=jnp.where(out_of_budget, REASON_BUDGET, state.reason).astype(jnp.int32),
+    )
+    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
+    b = jnp.where(pause, jnp.zeros_like(b), b)
     new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
     b = jnp.where(finished, jnp.zeros_like(b), b)
-    return new, b, {"phase": new.phase, "dist": dist, "done": new.phase == DONE}
+    shown = jnp.where(pause & ~finished & ~out_of_budget, HOLD, new.phase).astype(jnp.int32)
+    return new, b, {"phase": shown, "dist": dist, "done": new.phase == DONE}

@@ -17,7 +17,7 @@ from .stats import wilson_interval
 
 __all__ = ["comparison_table", "wide_table", "CONTROLLER_ORDER"]
 
-CONTROLLER_ORDER = ("kmf", "broyden", "dls")
+CONTROLLER_ORDER = ("kmf", "kmf_paper", "broyden", "dls")
 
 
 def comparison_table(episodes: pd.DataFrame) -> pd.DataFrame:

@@ -57,17 +57,22 @@ import jax.numpy as jnp
 
 from .dq import dq_dist, dq_rel, dqlc, sclerp
 from .memory import Memory, init_memory, nearest, nearest_fused, push
-from .regression import RegressionConfig, dqreg, dqreg_fused
+from .regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
+                         robust_weights)
+from .termination import (Confirmation, check_confirm, confirm, fill_missing, frames_to_confirm, init_confirmation,
+                          missing, pose_noise)
 
-__all__ = ["KMFConfig", "ControllerState", "init", "step", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE"]
+__all__ = ["KMFConfig", "ControllerState", "init", "step", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
 
-DISCOVERY, EXPLORE, EXPLOIT, DONE = 0, 1, 2, 3
-PHASES = ("discovery", "exploration", "exploitation", "done")
-# Failure reasons (0 = none).
-# "tracker": the controller stopped on "reached" by its (noisy) observations, but the
-# true distance exceeds sigma (set by the engine).
-REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER = 0, 1, 2, 3
-REASONS = ("none", "budget", "numerical", "tracker")
+DISCOVERY, EXPLORE, EXPLOIT, DONE, HOLD = 0, 1, 2, 3, 4
+# HOLD: a frame with a control point missing (reported in traces; never a state's phase).
+PHASES = ("discovery", "exploration", "exploitation", "done", "hold")
+# Failure reasons (0 = none), the last two set by the engine:
+# "tracker": the controller stopped on "reached" by its (noisy) observations, but the true
+# distance exceeded sigma at that frame; "unsettled": it was truly within sigma when the
+# controller stopped, but not once the servos had settled (a dynamic plant still moving).
+REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED = 0, 1, 2, 3, 4
+REASONS = ("none", "budget", "numerical", "tracker", "unsettled")
 
 
 def check_episode_settings(cfg) -> None:
@@ -105,20 +110,35 @@ class KMFConfig:
       at >= 0.99.
     """
 
-    k: int = 12
+    k: int = 24
     sigma: float = 0.03
     budget: int = 150
     step_size: float = 0.08
     tau: float = 0.03
-    n_explore: int = 6
+    n_explore: int = 12
+    n_reexplore: int | None = 0
     discrepancy: float = 0.02
-    capacity: int = 64
+    capacity: int = 96
     combine: Literal["mean", "per_actuator", "end_effector", "fused"] = "fused"
     h_weights: tuple[float, ...] | None = None
     discovery: Literal["probe", "oracle"] = "oracle"
     probe: float = 0.05
     probe_threshold: float = 1e-4
     regression: RegressionConfig = RegressionConfig()
+    weights: Literal["free", "least_norm"] = "least_norm"
+    max_joint_step: float = 0.1
+    lift_ridge: float = 1e-3
+    dither: float = 0.01
+    confirm: int = 3
+    surprise: Literal["fixed", "median", "spec"] = "spec"
+    surprise_window: int = 16
+    surprise_factor: float = 4.0
+    robust: Literal["none", "huber"] = "none"
+    trust: Literal["fixed", "adaptive"] = "adaptive"
+    trust_shrink: float = 0.5
+    trust_grow: float = 1.5
+    trust_min: float = 0.01
+    trust_margin: float = 2.0
 
     def __post_init__(self):
         def bad(key, msg):
@@ -131,16 +151,49 @@ class KMFConfig:
         if int(self.k) > int(self.capacity):
             bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
         check_episode_settings(self)
+        check_confirm(self.confirm)
         if not self.tau >= 0:
             bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
         if int(self.n_explore) < 0:
             bad("n_explore", f"must be >= 0, got {self.n_explore}")
+        if self.n_reexplore is not None and int(self.n_reexplore) < 0:
+            bad("n_reexplore", f"must be >= 0 (or null: n_explore), got {self.n_reexplore}")
         if self.combine not in ("mean", "per_actuator", "end_effector", "fused"):
             bad("combine", f"must be 'mean', 'per_actuator', 'end_effector' or 'fused', got {self.combine!r}")
         if self.discovery not in ("probe", "oracle"):
             bad("discovery", f"must be 'probe' or 'oracle', got {self.discovery!r}")
         if not self.probe > 0:
             bad("probe", f"must be > 0, got {self.probe}")
+        if self.weights not in ("free", "least_norm"):
+            bad("weights", f"must be 'free' or 'least_norm', got {self.weights!r}")
+        if self.weights == "least_norm" and self.combine != "fused":
+            bad("weights", f"'least_norm' needs controller.combine='fused', got {self.combine!r}")
+        if not self.max_joint_step > 0:
+            bad("max_joint_step", f"must be > 0, got {self.max_joint_step}")
+        if not self.lift_ridge > 0:
+            bad("lift_ridge", f"must be > 0, got {self.lift_ridge}")
+        if not self.dither >= 0:
+            bad("dither", f"(exploitation dither amplitude) must be >= 0, got {self.dither}")
+        if self.surprise not in ("fixed", "median", "spec"):
+            bad("surprise", f"must be 'fixed', 'median' or 'spec', got {self.surprise!r}")
+        if int(self.surprise_window) < 4:
+            bad("surprise_window", f"must be >= 4, got {self.surprise_window}")
+        if not self.surprise_factor > 0:
+            bad("surprise_factor", f"must be > 0, got {self.surprise_factor}")
+        if self.robust not in ("none", "huber"):
+            bad("robust", f"must be 'none' or 'huber', got {self.robust!r}")
+        if self.robust == "huber" and self.weights != "least_norm":
+            bad("robust", "'huber' weighs the neighbours of the least-norm regression: it needs controller.weights='least_norm'")
+        if self.trust not in ("fixed", "adaptive"):
+            bad("trust", f"must be 'fixed' or 'adaptive', got {self.trust!r}")
+        if not 0 < self.trust_shrink <= 1:
+            bad("trust_shrink", f"must be in (0, 1], got {self.trust_shrink}")
+        if not self.trust_grow >= 1:
+            bad("trust_grow", f"must be >= 1, got {self.trust_grow}")
+        if not 0 < self.trust_min <= self.max_joint_step:
+            bad("trust_min", f"must be in (0, controller.max_joint_step = {self.max_joint_step}], got {self.trust_min}")
+        if not self.trust_margin >= 0:
+            bad("trust_margin", f"must be >= 0, got {self.trust_margin}")
 
 
 @jax.tree_util.register_dataclass
@@ -169,14 +222,28 @@ class ControllerState:
     last_pose: jax.Array
     has_last: jax.Array
     last_exploit: jax.Array
+    last_phase: jax.Array
     predicted: jax.Array
+    pred_gain: jax.Array
+    errs: jax.Array
+    errs_head: jax.Array
+    confirmation: Confirmation
+    radius: jax.Array
+    last_total: jax.Array
+    noise_floor: jax.Array
+    confirm_frames: jax.Array
     success: jax.Array
     reason: jax.Array
     key: jax.Array
 
 
-def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32) -> ControllerState:
-    """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``."""
+def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32,
+         tracker_noise=(0.0, 0.0), settles=False) -> ControllerState:
+    """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``.
+
+    ``tracker_noise``: the tracker's specification ``[position std (m), rotation std (rad)]`` (may be
+    traced): the shared termination and the noise-aware mechanisms use it (``kmfjax.termination``).
+    """
     n, m = int(n_points), int(n_actuators)
     if config.discovery == "oracle":
         if S is None:
@@ -201,15 +268,32 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
         has_last=jnp.asarray(False),
         last_exploit=jnp.asarray(False),
+        last_phase=i32(EXPLORE),
         predicted=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
+        pred_gain=jnp.ones((n,), dtype),
+        errs=jnp.full((config.surprise_window if config.surprise == "median" else 0,), jnp.nan, dtype),
+        errs_head=i32(0),
+        confirmation=init_confirmation(n, dtype),
+        radius=jnp.asarray(config.max_joint_step, dtype),
+        noise_floor=pose_noise(jnp.asarray(tracker_noise, dtype)).astype(dtype),
+        confirm_frames=frames_to_confirm(config.confirm, pose_noise(jnp.asarray(tracker_noise, dtype)), settles),
+        last_total=jnp.asarray(jnp.inf, dtype),
         success=jnp.asarray(False),
         reason=i32(REASON_NONE),
         key=key,
     )
 
 
-def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets: jax.Array):
-    """Proposal of an exploitation step: ``(b (m,), predicted (n, 8))``."""
+def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets: jax.Array, dither: jax.Array):
+    """Proposal of an exploitation step: ``(b (m,), predicted (n, 8), residual, gain (n,), idx (k,))``
+    (``idx``: the memory slots of the neighbours, of the last point where each point has its own).
+
+    ``gain = sqrt(1 + |w|^2)`` per point: how much the prediction amplifies noise in the remembered
+    displacements (independent noise of scale ``s`` in each gives a prediction error of about ``s |w|``,
+    and the observation adds ``s``).
+
+    ``dither (m,)`` is added to the command (fused: with its least-norm weights, so that the prediction is
+    that of the command sent)."""
     n = obs.shape[0]
     mem = state.memory
     dist = dq_dist(obs, targets)
@@ -221,20 +305,34 @@ def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets:
     if config.combine == "fused":
         idx, mask = nearest_fused(mem, obs, config.k)
         psi = jnp.swapaxes(mem.disp[idx], 0, 1)  # (n, k, 8)
-        w, _ = dqreg_fused(desired, psi, reg, mask=mask)
         A = mem.act[idx] * S[-1][None, :]  # (k, m), rows outside s_n zeroed
+        omega = None
+        if config.robust == "huber":
+            F = jnp.swapaxes(displacement_features(psi), 0, 1).reshape(psi.shape[1], -1)  # (k, 6 n)
+            omega = robust_weights(F, A, mask.astype(A.dtype), config.lift_ridge)
+        W = command_lift(A, mask, config.lift_ridge, omega) * S[-1][None, :]
+        if config.weights == "least_norm":
+            b, w, res = dqreg_command(desired, psi, A, reg, bound=state.radius, ridge=config.lift_ridge,
+                                      mask=mask, act_mask=S[-1], neighbour_weights=omega)
+        else:
+            w, res = dqreg_fused(desired, psi, reg, mask=mask)
+        w = w + W @ dither
         b = A.T @ w
         predicted = dqlc(psi, jnp.broadcast_to(w, (n, w.shape[0])))
-        return b, predicted
+        gain = jnp.broadcast_to(jnp.sqrt(1.0 + jnp.sum(w * w)), (n,))
+        return b, predicted, res, gain, idx
 
     def per_point(i):
         idx, mask = nearest(mem, i, obs[i], config.k)
         psi = mem.disp[idx, i]  # (k, 8)
-        w, _ = dqreg(desired[i], psi, reg, mask=mask)
+        w, res = dqreg(desired[i], psi, reg, mask=mask)
         A = mem.act[idx] * S[i][None, :]
-        return A.T @ w, dqlc(psi, w)
+        return A.T @ w, dqlc(psi, w), res, jnp.sqrt(1.0 + jnp.sum(w * w)), idx
 
-    bs, predicted = jax.vmap(per_point)(jnp.arange(n))  # (n, m), (n, 8)
+    bs, predicted, res, gain, idxs = jax.vmap(per_point)(jnp.arange(n))  # (n, m), (n, 8), (n,), (n,), (n, k)
+    idx = idxs[-1]
+    bs = bs + dither[None, :]
+    res = jnp.sum(res)
     if config.combine == "end_effector":
         b = bs[-1]
     elif config.combine == "per_actuator":
@@ -244,25 +342,62 @@ def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets:
         if eta.shape != (n,):
             raise ValueError(f"controller.h_weights must have {n} entries (one per control point), got {eta.shape}")
         b = jnp.sum(eta[:, None] * bs, axis=0) / jnp.sum(eta)
-    return b, predicted
+    return b, predicted, res, gain, idx
+
+
+def _surprise_threshold(config: KMFConfig, state: ControllerState) -> jax.Array:
+    """Per-point threshold ``(n,)`` of the discrepancy test.
+
+    An observed displacement carries the noise of two tracked poses (scale ``sqrt(2) s``, ``s`` the
+    noise of one pose) and the prediction that of the ``k`` remembered ones, amplified by the
+    weights (``s |w|``), so pure noise gives errors of about ``s sqrt(2 + |w|^2)``, which is
+    ``pred_gain``-like. Rules (``surprise``):
+
+    - ``"fixed"``: ``discrepancy`` (the paper's fixed threshold);
+    - ``"spec"``: ``max(discrepancy, surprise_factor * s * sqrt(1 + gain^2))`` with ``s`` from the
+      tracker's specification (``noise_floor``); with an exact tracker, ``discrepancy``;
+    - ``"median"``: ``max(discrepancy, surprise_factor * r * gain)`` with ``r`` the median of the
+      recent normalised errors ``err / gain`` (``errs``, NaN where empty): an online robust
+      estimate; infinite until ``surprise_window // 4`` errors are known.
+    """
+    gain = state.pred_gain
+    fixed = jnp.full(gain.shape, config.discrepancy, gain.dtype)
+    if config.surprise == "fixed":
+        return fixed
+    if config.surprise == "spec":
+        return jnp.maximum(fixed, config.surprise_factor * state.noise_floor * jnp.sqrt(1.0 + gain * gain))
+    errs = state.errs
+    known = jnp.sum(jnp.isfinite(errs))
+    scale = jnp.nanmedian(jnp.where(jnp.isfinite(errs), errs, jnp.nan))
+    scaled = jnp.maximum(fixed, config.surprise_factor * jnp.where(known > 0, scale, 0.0) * gain)
+    return jnp.where(known >= max(config.surprise_window // 4, 1), scaled, jnp.inf)
 
 
 def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targets: jax.Array):
     """One controller step. ``observation, targets: (n, 8)`` -> ``(state, b (m,), info)``.
 
-    ``info`` holds ``phase`` (of the command returned), ``dist (n,)`` (to the
-    targets, before the command) and ``done``. A finished state returns
-    ``b = 0`` and stays unchanged.
+    A point missing from ``observation`` (a NaN row: the tracker lost it) makes the frame a
+    hold (``kmfjax.termination``): nothing is recorded, ``b = 0``, the step counts against the
+    budget and the last command stays pending. ``info`` holds ``phase`` (of the command returned;
+    ``HOLD`` on such a frame), ``dist (n,)`` (to the targets, before the command; the last complete
+    observation for a missing point), ``done``, and the diagnostics ``surprise (n,)`` (the
+    discrepancy of the last exploitation step, 0 when none was judged), ``threshold (n,)`` (its
+    threshold), ``residual`` (the regression's achieved distance of this exploitation step, else
+    0), ``step_size`` and ``memory`` (observations held). A finished state returns ``b = 0`` and
+    stays unchanged.
     """
     n, m = state.S.shape
     dtype = state.S.dtype
-    obs = observation.astype(dtype)
+    lost = missing(observation.astype(dtype))
+    seen = ~jnp.any(lost)
+    obs = fill_missing(observation.astype(dtype), state.last_pose)
     targets = targets.astype(dtype)
     finished = state.phase == DONE
 
     # 1. Record what the last command did.
     disp = dq_rel(state.last_pose, obs)
-    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & ~finished)
+    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & ~finished & seen,
+                  stamp=state.steps, source=state.last_phase)
 
     # Discovery bookkeeping: after a +probe on actuator j, see which points moved.
     in_discovery = state.phase == DISCOVERY
@@ -275,29 +410,48 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
 
     # 2. Discrepancy after an exploitation step.
     err = dq_dist(disp, state.predicted)
-    surprised = state.last_exploit & state.has_last & jnp.any(err > config.discrepancy)
-    explore_left = jnp.where(surprised, config.n_explore, state.explore_left)
+    judged = state.last_exploit & state.has_last
+    threshold = _surprise_threshold(config, state)
+    surprised = judged & jnp.any(err > threshold)
+    n_re = config.n_explore if config.n_reexplore is None else config.n_reexplore
+    explore_left = jnp.where(surprised, n_re, state.explore_left)
+    errs = state.errs
+    if errs.shape[0]:
+        errs = jnp.where(judged, errs.at[state.errs_head].set(jnp.max(err / state.pred_gain)), errs)
+    errs_head = jnp.where(judged, (state.errs_head + 1) % max(errs.shape[0], 1), state.errs_head)
 
     # 3. Termination.
     dist = dq_dist(obs, targets)
-    reached = jnp.all(dist < config.sigma)
-    numerical = ~jnp.all(jnp.isfinite(obs))
+    total = jnp.sum(dist)
+    # Trust region (least-norm weights): shrink the joint-step bound after an exploitation step that
+    # did not reduce the summed distance, grow it after one that did.
+    radius = state.radius
+    if config.trust == "adaptive":
+        # "Worse" beyond what tracker noise explains: trust_margin times the noise of the summed distance.
+        worse = total > state.last_total + config.trust_margin * jnp.sqrt(2.0 * n) * state.noise_floor
+        factor = jnp.where(worse, config.trust_shrink, config.trust_grow)
+        radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+                                                   state.confirm_frames, seen & ~in_discovery)
     out_of_budget = state.steps >= config.budget
-    stop = ~in_discovery & (reached | out_of_budget | numerical) | (in_discovery & numerical)
+    stop = ~in_discovery & (reached | out_of_budget)
+    # Holding while success is being confirmed, or on a frame with a point missing.
+    pause = ~seen | confirming
 
     # 4-6. The next command.
-    key, k_explore = jax.random.split(state.key)
+    key, k_explore, k_dither = jax.random.split(state.key, 3)
     active = (jnp.sum(S, axis=0) > 0).astype(dtype)  # discovered actuators
     b_explore = jax.random.uniform(k_explore, (m,), dtype, -config.tau, config.tau) * active
     probing = in_discovery & ~discovery_over
     sign = jnp.where(state.probe_index % 2 == 0, 1.0, -1.0).astype(dtype)
     b_probe = sign * config.probe * col
-    st = dataclasses.replace(state, memory=memory, S=S)
-    b_exploit, predicted = _exploit(config, st, obs, targets)
+    st = dataclasses.replace(state, memory=memory, S=S, radius=radius)
+    dither = jax.random.uniform(k_dither, (m,), dtype, -config.dither, config.dither) * active
+    b_exploit, predicted, residual, gain, nb = _exploit(config, st, obs, targets, dither)
     explore_now = ~probing & (explore_left > 0)
     exploit_now = ~probing & ~explore_now
     b = jnp.where(probing, b_probe, jnp.where(explore_now, b_explore, b_exploit))
-    numerical = numerical | ~jnp.all(jnp.isfinite(b))
+    numerical = seen & ~jnp.all(jnp.isfinite(b))
     stop = stop | numerical
     b = jnp.where(stop, jnp.zeros_like(b), b)
 
@@ -322,13 +476,49 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
         last_pose=obs,
         has_last=sent,
         last_exploit=sent & exploit_now,
+        last_phase=phase,
         predicted=predicted,
+        pred_gain=gain.astype(dtype),
+        errs=errs,
+        errs_head=errs_head.astype(jnp.int32),
+        confirmation=confirmation,
+        radius=radius.astype(dtype),
+        last_total=jnp.where(sent & exploit_now, total, jnp.inf).astype(dtype),
+        noise_floor=state.noise_floor,
+        confirm_frames=state.confirm_frames,
         success=reached & ~numerical & ~in_discovery,
         reason=reason,
         key=key,
     )
+    # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
+    # (discovery steps apart), keep the last command pending; out of budget, stop there.
+    hold_stop = out_of_budget & ~in_discovery
+    held = dataclasses.replace(
+        state,
+        confirmation=confirmation,
+        phase=jnp.where(hold_stop, DONE, state.phase).astype(jnp.int32),
+        steps=state.steps + (~hold_stop & ~in_discovery).astype(jnp.int32),
+        discovery_steps=state.discovery_steps + in_discovery.astype(jnp.int32),
+        reason=jnp.where(hold_stop, REASON_BUDGET, state.reason).astype(jnp.int32),
+        key=key,
+    )
+    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
+    b = jnp.where(pause, jnp.zeros_like(b), b)
     # A finished episode never changes.
     new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
     b = jnp.where(finished, jnp.zeros_like(b), b)
-    info = {"phase": new.phase, "dist": dist, "done": new.phase == DONE}
+    zeros = jnp.zeros((n,), dtype)
+    live = ~pause & ~finished
+    info = {"phase": jnp.where(pause & ~finished & ~hold_stop, HOLD, new.phase).astype(jnp.int32), "dist": dist,
+            "done": new.phase == DONE,
+            "surprise": jnp.where(judged & live, err, zeros),
+            "threshold": jnp.where(judged & live, jnp.minimum(threshold, 1e3), zeros),
+            "residual": jnp.where(live & exploit_now & ~stop, residual, 0.0).astype(dtype),
+            "step_size": jnp.asarray(config.step_size, dtype),
+            "radius": new.radius,
+            "memory": jnp.sum(new.memory.valid.astype(jnp.int32)),
+            # Where this exploitation step's neighbours came from: steps since they were recorded
+            # (-1 where not an exploitation step or a slot is empty) and the kind of command.
+            "neighbour_age": jnp.where(live & exploit_now & ~stop & memory.valid[nb], state.steps - memory.stamp[nb], -1),
+            "neighbour_source": jnp.where(live & exploit_now & ~stop & memory.valid[nb], memory.source[nb], -1)}
     return new, b, info

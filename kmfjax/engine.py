@@ -32,10 +32,11 @@ import numpy as np
 
 from . import controller as ctl
 from . import baselines
-from .dq import dq_dist, dq_from_pose, dq_translation, qexp, qmul
+from .dq import dq_dist
 from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
+from .tracker import check_tracker, dropouts, noisy
 
 __all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
@@ -48,8 +49,11 @@ class EngineConfig:
     ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
     arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
     the Gaussian tracker noise added to every observed control-point position
-    (per axis) and orientation (a random rotation vector per point), drawn
-    from the episode's own key. ``change_step > 0``: at that step the robot
+    (per axis) and orientation (a random rotation vector per point);
+    ``dropout_rate`` and ``dropout_burst``: marker dropouts, the fraction of
+    frames a point is missing and the longest run of missing frames
+    (``kmfjax.tracker``); all drawn from the episode's own key and passed as
+    data (a sweep over them compiles once). ``change_step > 0``: at that step the robot
     becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
     that the controller is not told about; ``reset_memory`` empties the KMF
     controller's memory at the change (default: it keeps it). ``devices``:
@@ -68,6 +72,8 @@ class EngineConfig:
     trace: bool = False
     noise_pos: float = 0.0
     noise_rot: float = 0.0
+    dropout_rate: float = 0.0
+    dropout_burst: int = 1
     change_step: int = 0
     reset_memory: bool = False
     devices: int = 1
@@ -82,9 +88,7 @@ class EngineConfig:
             raise ValueError(f"engine.devices must be >= 0 (0: every local device), got {self.devices}")
         if int(self.change_step) < 0:
             raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
-        for k in ("noise_pos", "noise_rot"):
-            if not getattr(self, k) >= 0:
-                raise ValueError(f"engine.{k} must be >= 0, got {getattr(self, k)}")
+        check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
 
 
 def oracle_assignment(robot, plant: Plant) -> np.ndarray:
@@ -111,31 +115,21 @@ def n_iterations(config, m: int) -> int:
     return int(config.budget) + extra + 1
 
 
-def _noisy(obs: jax.Array, key: jax.Array, noise: jax.Array) -> jax.Array:
-    """Tracker noise on DQ observations ``(n, 8)``: ``noise = [position std (m), rotation std (rad)]``.
-
-    With zero noise the observation is returned bit for bit.
-    """
-    kp, kr = jax.random.split(key)
-    n = obs.shape[0]
-    t = dq_translation(obs) + noise[0] * jax.random.normal(kp, (n, 3), obs.dtype)
-    rv = noise[1] * jax.random.normal(kr, (n, 3), obs.dtype)
-    dr = qexp(jnp.concatenate([jnp.zeros((n, 1), obs.dtype), 0.5 * rv], axis=-1))
-    return jnp.where(jnp.any(noise > 0), dq_from_pose(t, qmul(dr, obs[:, :4])), obs)
-
-
 def _controller(config):
-    """``(init(key, n, m, S), step(state, obs, targets, joints, model))`` for a controller config."""
+    """``(init(key, n, m, S, noise, settles), step(state, obs, targets, joints, model))`` for a controller
+    config (``noise``: the tracker's specification, ``settles``: whether the plant's servos take time to
+    settle; every controller is told both, for the shared termination)."""
     if _is_kmf(config):
-        def init(key, n, m, S):
-            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None, dtype=S.dtype)
+        def init(key, n, m, S, noise, settles):
+            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None, dtype=S.dtype,
+                            tracker_noise=noise, settles=settles)
 
         def step(state, obs, targets, joints, model):
             return ctl.step(config, state, obs, targets)  # KMF sees poses only
         return init, step
     if isinstance(config, (baselines.BroydenConfig, baselines.DLSConfig)):
-        def init(key, n, m, S):
-            return baselines.init(config, key, n, m, S, dtype=S.dtype)
+        def init(key, n, m, S, noise, settles):
+            return baselines.init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise, settles=settles)
 
         def step(state, obs, targets, joints, model):
             if isinstance(config, baselines.DLSConfig):
@@ -149,13 +143,14 @@ def episode_fn(config, trace: bool, change: bool = False):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
     ``model`` is the plant a model-based controller (DLS) believes in; the
-    others ignore it. ``extra``: ``noise (2,)`` (tracker noise, see
-    ``EngineConfig``) and, with ``change``, ``after`` (the plant from step
+    others ignore it. ``extra``: ``noise (2,)`` and ``dropout (2,)`` (the tracker, see
+    ``kmfjax.tracker``) and, with ``change``, ``after`` (the plant from step
     ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: empty the
     KMF memory at the change). KMF episodes also report ``memory_size``, the
     number of observations in the memory at the end. Success needs the controller to
     stop on "reached" *and* the true distances (without tracker noise) to be
-    within ``sigma``.
+    within ``sigma``. A non-finite true pose (the plant failed) ends the episode as
+    ``numerical`` (a missing tracker frame does not).
     """
     c_init, c_step = _controller(config)
 
@@ -163,7 +158,8 @@ def episode_fn(config, trace: bool, change: bool = False):
         n, m = plant.n_points, plant.n_joints
         ps = reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
-        cs = c_init(key, n, m, S)
+        dkey = jax.random.fold_in(key, 0xD0)  # dropouts
+        cs = c_init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
 
         def plant_at(i):
             if not change:
@@ -174,34 +170,59 @@ def episode_fn(config, trace: bool, change: bool = False):
             after = jax.tree_util.tree_leaves(extra["after"])
             return jax.tree_util.tree_unflatten(treedef, [jnp.where(later, b, a) for a, b in zip(leaves, after)])
 
+        # Servos keep tracking the last command after a controller stops: a dynamic plant runs on
+        # (holding) until the end of the scan and for SETTLE_STEPS more, and success is judged on
+        # the settled pose. A kinematic plant is at rest the moment it is commanded.
+        settling = plant.mode == "dynamic"
+
         def body(carry, i):
-            ps, cs = carry
+            ps, cs, left, fault, at_stop = carry
             pl = plant_at(i)
             if change and _is_kmf(config):
                 fresh = init_memory(config.capacity, n, m, cs.memory.disp.dtype)
                 wipe = extra["reset_memory"] & (i == extra["change_step"])
                 cs = dataclasses.replace(cs, memory=jax.tree_util.tree_map(
                     lambda a, b: jnp.where(wipe, b, a), cs.memory, fresh))
-            obs = _noisy(observe(pl, ps), jax.random.fold_in(nkey, i), extra["noise"])
+            true_obs = observe(pl, ps)
+            fault = fault | ~jnp.all(jnp.isfinite(true_obs))
+            obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
+            lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
+            obs = jnp.where(lost[:, None], jnp.nan, obs)
             cs_new, b, info = c_step(cs, obs, task.targets, joint_positions(pl, ps), model)
-            moving = cs_new.phase != ctl.DONE
+            # A plant that failed: the episode stops where it is (reported as numerical).
+            cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
+            b = jnp.where(fault, jnp.zeros_like(b), b)
+            true_dist = dq_dist(true_obs.astype(task.targets.dtype), task.targets)
+            at_stop = jnp.where((cs_new.phase == ctl.DONE) & (cs.phase != ctl.DONE), true_dist, at_stop)
+            moving = ((cs_new.phase != ctl.DONE) | settling) & ~fault
             ps_next = actuate(pl, ps, b)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
             if trace:
-                out = {"dist": info["dist"], "phase": cs_new.phase, "q": joint_positions(pl, ps), "b": b}
-            return (ps, cs_new), out
+                out = {**{k: v for k, v in info.items() if k != "done"},
+                       "phase": jnp.where(fault, ctl.DONE, info["phase"]).astype(jnp.int32),
+                       "q": joint_positions(pl, ps), "b": b, "lost": lost,
+                       "true_dist": true_dist}
+            return (ps, cs_new, left, fault, at_stop), out
 
-        T = n_iterations(config, m)
-        (ps, cs), tr = jax.lax.scan(body, (ps, cs), jnp.arange(T))
+        T = n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
+        left0 = jnp.zeros((n,), jnp.int32)
+        at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
+        (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
+                                                       jnp.arange(T))
         # The true distances of every point to its target (no tracker noise), on the robot
         # as it is at the end.
         final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
         truly = jnp.all(final < config.sigma)
         reason = jnp.where(cs.phase == ctl.DONE, cs.reason, ctl.REASON_BUDGET)
-        reason = jnp.where(cs.success & ~truly, ctl.REASON_TRACKER, reason)
+        # Stopped on "reached": wrong already at the stop (the tracker misled it), or only after the
+        # servos settled.
+        truly_at_stop = jnp.all(at_stop < config.sigma)
+        reason = jnp.where(cs.success & ~truly, jnp.where(truly_at_stop, ctl.REASON_UNSETTLED, ctl.REASON_TRACKER),
+                           reason)
+        reason = jnp.where(fault, ctl.REASON_NUMERICAL, reason)
         res = {
-            "success": cs.success & truly,
+            "success": cs.success & truly & ~fault,
             "steps": cs.steps,
             "explore_steps": cs.explore_steps,
             "discovery_steps": cs.discovery_steps,
@@ -219,11 +240,17 @@ def episode_fn(config, trace: bool, change: bool = False):
     return run
 
 
+#: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
+#: success is judged on has settled: every scenario's servos stay within 5% of a step command after
+#: at most 23 controller steps (``experiments/bench_plant.py --scenarios``: friction 23, soft_servo 15).
+SETTLE_STEPS = 25
+
+
 @functools.lru_cache(maxsize=32)
 def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
     ep = episode_fn(config, trace, change)
     pa = 0 if plant_batched else None
-    extra_axes = {"noise": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
+    extra_axes = {"noise": None, "dropout": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
@@ -368,7 +395,8 @@ def run_episodes(
         if shapes(plant_after) != shapes(plant):
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
     fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched), change)
-    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype)}
+    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
+             "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype)}
     outs = []
     done = 0
     per = chunk // D

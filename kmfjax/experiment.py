@@ -65,11 +65,11 @@ __all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_comp
 log = logging.getLogger("kmfjax")
 
 CONTROLLERS = ("kmf", "broyden", "dls")
-_BASELINE_KEYS = ("damping", "max_joint_step")
+_BASELINE_KEYS = ("damping",)
 EPISODE_COLUMNS = (
     "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
-    "final_dist_max", "wall_s", "sigma", "budget",
+    "final_dist_max", "wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate",
 )
 
 
@@ -143,10 +143,13 @@ def plan(cfg) -> Plan:
         _fail("sigma", f"(success threshold) must be > 0, got {cfg.sigma}")
     if int(cfg.budget) < 1:
         _fail("budget", f"(step budget) must be >= 1, got {cfg.budget}")
+    if int(cfg.confirm) < 1:
+        _fail("confirm", f"(complete frames within sigma before success) must be >= 1, got {cfg.confirm}")
     if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
         _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
     c = _container(cfg.controller)
     name = c.pop("name")
+    c.pop("label", None)
     if name not in CONTROLLERS:
         _fail("controller.name", f"unknown controller {name!r}; available: {list(CONTROLLERS)}")
     if name == "kmf":
@@ -155,11 +158,13 @@ def plan(cfg) -> Plan:
         if c.get("h_weights") is not None:
             c["h_weights"] = tuple(float(x) for x in c["h_weights"])
         reg = _wrap("regression", RegressionConfig, **_container(cfg.regression))
-        kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), regression=reg, **c)
+        kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
+                    regression=reg, **c)
     else:
         cls = BroydenConfig if name == "broyden" else DLSConfig
-        keys = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget"}
-        kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), **{k: c[k] for k in keys})
+        keys = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget", "confirm"}
+        kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
+                    **{k: c[k] for k in keys})
     sc = cfg.scenario
     if int(sc.change_step) < 0:
         _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
@@ -167,6 +172,7 @@ def plan(cfg) -> Plan:
         _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
     engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace),
                    noise_pos=float(cfg.engine.noise_pos), noise_rot=float(cfg.engine.noise_rot),
+                   dropout_rate=float(cfg.engine.dropout_rate), dropout_burst=int(cfg.engine.dropout_burst),
                    change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory),
                    devices=int(cfg.engine.devices), dtype=str(cfg.engine.dtype))
     _wrap("engine.devices", episode_devices, engine.devices)
@@ -219,6 +225,11 @@ def plan(cfg) -> Plan:
             for task in tasks:
                 cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), task))
     return Plan(kmf, plant_cfg, robots_by, tuple(cells), engine, models, after)
+
+
+def controller_label(cfg) -> str:
+    """The controller's name in results: ``controller.label`` where set (``kmf_paper``), else ``controller.name``."""
+    return str(cfg.controller.get("label") or cfg.controller.name)
 
 
 def _changed_spec(spec: dict, scenario) -> dict:
@@ -307,7 +318,9 @@ def _run_chunk(cfg, p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
     wall = time.perf_counter() - t0
     res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
     res["wall_s"] = np.full(keep, wall / keep)
-    meta = {"experiment": str(cfg.experiment), "scenario": str(cfg.scenario.name), "robot": robot.name, "controller": str(cfg.controller.name),
+    meta = {"experiment": str(cfg.experiment), "scenario": str(cfg.scenario.name), "robot": robot.name,
+            "controller": controller_label(cfg), "noise_pos": float(cfg.engine.noise_pos),
+            "noise_rot": float(cfg.engine.noise_rot), "dropout_rate": float(cfg.engine.dropout_rate),
             "seed": int(cfg.seed), "cell": cell.index, "arrangement": cell.arrangement,
             "points": ",".join(cell.sites), "n_points": len(cell.sites), "dof": cell.dof, "task": cell.task,
             "sigma": float(cfg.sigma), "budget": int(cfg.budget)}
@@ -337,7 +350,7 @@ def _summary(cfg, ep: pd.DataFrame, cells_wall: list[float], p: Plan) -> dict:
         "experiment": str(cfg.experiment),
         "scenario": str(cfg.scenario.name),
         "robot": str(ep["robot"].iloc[0]),
-        "controller": str(cfg.controller.name),
+        "controller": controller_label(cfg),
         "seed": int(cfg.seed),
         "sigma": float(cfg.sigma),
         "budget": int(cfg.budget),

@@ -29,6 +29,8 @@ class Memory:
       act: ``(C, m)`` the actuation ``b`` sent.
       valid: ``(C,)`` bool, which slots hold an observation.
       head: ``()`` int32, the slot written next.
+      stamp: ``(C,)`` int32, the controller's step count when the observation was stored.
+      source: ``(C,)`` int32, the phase of the command that caused it (``controller.PHASES``).
     """
 
     pose: jax.Array
@@ -36,6 +38,8 @@ class Memory:
     act: jax.Array
     valid: jax.Array
     head: jax.Array
+    stamp: jax.Array
+    source: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -52,13 +56,16 @@ def init_memory(capacity: int, n_points: int, n_actuators: int, dtype=jnp.float3
         act=jnp.zeros((capacity, n_actuators), dtype),
         valid=jnp.zeros((capacity,), bool),
         head=jnp.zeros((), jnp.int32),
+        stamp=jnp.zeros((capacity,), jnp.int32),
+        source=jnp.zeros((capacity,), jnp.int32),
     )
 
 
-def push(mem: Memory, pose: jax.Array, disp: jax.Array, act: jax.Array, write=True) -> Memory:
+def push(mem: Memory, pose: jax.Array, disp: jax.Array, act: jax.Array, write=True, stamp=0, source=0) -> Memory:
     """Store one observation (``pose, disp: (n, 8)``, ``act: (m,)``), overwriting the oldest.
 
-    ``write`` (a traced bool) makes the push conditional without branching.
+    ``write`` (a traced bool) makes the push conditional without branching; ``stamp`` and
+    ``source`` are kept for diagnostics (when, and by which kind of command).
     """
     write = jnp.asarray(write)
     h = mem.head
@@ -68,6 +75,8 @@ def push(mem: Memory, pose: jax.Array, disp: jax.Array, act: jax.Array, write=Tr
         act=mem.act.at[h].set(jnp.where(write, act, mem.act[h])),
         valid=mem.valid.at[h].set(mem.valid[h] | write),
         head=jnp.where(write, (h + 1) % mem.capacity, h),
+        stamp=mem.stamp.at[h].set(jnp.where(write, jnp.asarray(stamp, jnp.int32), mem.stamp[h])),
+        source=mem.source.at[h].set(jnp.where(write, jnp.asarray(source, jnp.int32), mem.source[h])),
     )
 
 

@@ -38,9 +38,11 @@ import jax.numpy as jnp
 import optax
 
 from .dq import dq_canonical, dq_dist_sq, dq_identity, dq_rel, dq_translation, dqlc, qcanonical, qlog
-from .dq._safe import as_float, safe_sqrt
+from .dq._safe import as_float, safe_norm, safe_sqrt
 
-__all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "linear_warm_start"]
+__all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "dqreg_command", "command_lift", "robust_weights",
+           "displacement_features",
+           "linear_warm_start"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +148,7 @@ def _optimizer(config: RegressionConfig, iterations: int, learning_rate: float) 
     return optax.sgd(lr, momentum=config.momentum)
 
 
-def _features(Q: jnp.ndarray) -> jnp.ndarray:
+def displacement_features(Q: jnp.ndarray) -> jnp.ndarray:
     """Linearisation of displacements: ``[log r (3), t/2 (3)]``. ``(..., 8) -> (..., 6)``.
 
     To first order ``dq_dist(d, dqlc(Q, w)) ~= || sum_i w_i f(Q_i) - f(d) ||``:
@@ -203,8 +205,15 @@ def linear_warm_start(d: jnp.ndarray, Q: jnp.ndarray, mask: jnp.ndarray, config:
     Solves ``min_w sum_i || F_i^T w - f(d_i) ||^2`` (all ``n`` points share
     ``w``; ``n = 1`` is the per-point case). Returns ``(k,)``.
     """
-    F = _features(Q) * mask[None, :, None]  # (n, k, 6)
-    g = _features(d)  # (n, 6)
+    F = displacement_features(Q) * mask[None, :, None]  # (n, k, 6)
+    return _linear_start(F, displacement_features(d), mask, config.w_min, config.w_max, config)
+
+
+def _linear_start(F, g, mask, lo, hi, config: RegressionConfig) -> jnp.ndarray:
+    """``argmin_u sum_i || F_i^T u - g_i ||^2`` on the box ``[lo, hi]`` (masked entries 0).
+
+    ``F (n, p, 6)``: the features of the ``p`` parameters per point, ``g (n, 6)``.
+    """
     A = jnp.einsum("nkf,njf->kj", F, F)
     b = jnp.einsum("nkf,nf->k", F, g)
     k = A.shape[-1]
@@ -213,11 +222,16 @@ def linear_warm_start(d: jnp.ndarray, Q: jnp.ndarray, mask: jnp.ndarray, config:
     A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
     w = jnp.linalg.solve(A, b)
     w = jnp.where(jnp.isfinite(w), w, 0.0)
-    w = optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+    w = optax.projections.projection_box(w, lo, hi) * mask
     if config.qp_iterations > 0:
         # The box-constrained least squares, from the clipped solution.
-        w = box_qp(A, b, w, config.w_min, config.w_max, mask, config.qp_iterations)
+        w = box_qp(A, b, w, lo, hi, mask, config.qp_iterations)
     return w
+
+
+def _lift(L, u):
+    """The weights ``w = L u`` of parameters ``u`` (``L = None``: ``u`` are the weights)."""
+    return u if L is None else L @ u
 
 
 def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
@@ -230,43 +244,51 @@ def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndar
     return (jnp.sqrt(weights)[:, None] * (rel - dq_identity(rel.dtype))).reshape(-1)
 
 
-def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool = False) -> jnp.ndarray:
+def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool = False, L=None, lo=None,
+                  hi=None) -> jnp.ndarray:
     """``config.gn_steps`` projected, ridge-damped Gauss-Newton steps from ``w``.
 
     With ``irls`` the point weights are divided by the points' current
     distances at every step (iteratively reweighted least squares), so the
     steps minimise the sum of distances (Eq. 29) rather than of squares.
+    With ``L (k, p)`` the unknowns are ``u (p,)`` with weights ``L u``, on the
+    box ``[lo, hi]`` (default: the weight box).
     """
     k = w.shape[0]
+    lo = config.w_min if lo is None else lo
+    hi = config.w_max if hi is None else hi
     floor = jnp.asarray(max(config.smoothing, 1e-6), Qs.dtype)
 
-    def point_weights(w):
+    def dists_sq(u):
+        w = _lift(L, u)
+        return dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], w.shape[0]))))
+
+    def point_weights(u):
         if not irls:
             return weights
-        d = safe_sqrt(dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], k)))))
-        return weights / jnp.maximum(d, floor)
+        return weights / jnp.maximum(safe_sqrt(dists_sq(u)), floor)
 
-    def total(w):
-        d2 = dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (Qs.shape[0], k))))
+    def total(u):
+        d2 = dists_sq(u)
         return jnp.sum(weights * (jnp.sqrt(d2 + floor**2) if irls else d2))
 
     def step(carry, _):
         w, f = carry  # f = total(w), carried from the step before
         pw = point_weights(w)
-        r = _residual(D, Qs, pw, w)
+        r = _residual(D, Qs, pw, _lift(L, w))
         # Reverse mode: forward mode (jacfwd) rounded differently at different batch sizes on the
         # CPU, so an episode's result depended on the batch it ran in.
-        J = jax.jacrev(lambda x: _residual(D, Qs, pw, x))(w) * mask[None, :]
+        J = jax.jacrev(lambda x: _residual(D, Qs, pw, _lift(L, x)))(w) * mask[None, :]
         A = J.T @ J
         lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)
         A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)
         if config.qp_iterations > 0:
             # The Gauss-Newton model on the box: min_x 1/2 |J (x - w) + r|^2, lo <= x <= hi.
-            w_new = box_qp(A, A @ w - J.T @ r, w, config.w_min, config.w_max, mask, config.qp_iterations)
+            w_new = box_qp(A, A @ w - J.T @ r, w, lo, hi, mask, config.qp_iterations)
         else:
             delta = jnp.linalg.solve(A, J.T @ r)
             delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
-            w_new = optax.projections.projection_box(w - delta, config.w_min, config.w_max) * mask
+            w_new = optax.projections.projection_box(w - delta, lo, hi) * mask
         w_new = jnp.where(jnp.all(jnp.isfinite(w_new)), w_new, w)
         # Keep a step only if it does not increase the objective (else try half of it).
         w_half = 0.5 * (w + w_new)
@@ -291,13 +313,15 @@ def _start(D, Qs, weights, mask, config: RegressionConfig, irls: bool = False) -
 
 
 def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConfig, iterations: int,
-           learning_rate: float):
-    """PGD with best-iterate tracking. ``objective: (k,) -> ()``."""
+           learning_rate: float, lo=None, hi=None):
+    """PGD with best-iterate tracking on the box ``[lo, hi]`` (default: the weight box). ``objective: (k,) -> ()``."""
+    lo = config.w_min if lo is None else lo
+    hi = config.w_max if hi is None else hi
     opt = _optimizer(config, iterations, learning_rate)
     value_and_grad = jax.value_and_grad(objective)
 
     def project(w):
-        return optax.projections.projection_box(w, config.w_min, config.w_max) * mask
+        return optax.projections.projection_box(w, lo, hi) * mask
 
     def body(carry, _):
         w, state, best_w, best_f = carry
@@ -403,3 +427,133 @@ def dqreg_fused(D, Qs, config: RegressionConfig = RegressionConfig(), point_mask
         w0 = _start(D, Qs, pm, mask, config, irls=config.fused_objective == "sum_dist")
     w = _solve(objective, w0, mask, config, config.fused_iterations, config.fused_learning_rate)
     return w, jnp.sum(pm * safe_sqrt(per_point_sq(w)))
+
+
+def command_lift(A: jnp.ndarray, mask: jnp.ndarray, ridge: float, neighbour_weights=None) -> jnp.ndarray:
+    """``W (k, m)``: the least-norm weights ``w = W b`` whose actuation ``A^T w`` is (nearly) ``b``.
+
+    ``W = Omega A (A^T Omega A + lam I)^-1`` with ``A (k, m)`` the neighbours' actuations (masked
+    rows zeroed), ``Omega = diag(neighbour_weights)`` (default: the mask) and ``lam = ridge`` times
+    the mean diagonal of ``A^T Omega A`` per valid neighbour: ``A^T W = A^T Omega A (A^T Omega A +
+    lam I)^-1``, the identity on well-explored actuation directions, shrinking directions whose
+    eigenvalue is below ``lam``. In the linearisation, ``sum_j w_j f_j = J b`` with ``J`` the
+    (weighted) least-squares local Jacobian of the neighbours' displacement features on their
+    actuations.
+    """
+    omega = mask if neighbour_weights is None else neighbour_weights * mask
+    A = A * mask[:, None]
+    m = A.shape[1]
+    G = A.T @ (omega[:, None] * A)
+    lam = _ridge_lam(G, mask, ridge)
+    return jnp.linalg.solve(G + lam * jnp.eye(m, dtype=A.dtype), (omega[:, None] * A).T).T
+
+
+def _ridge_lam(G, mask, ridge):
+    return ridge * (jnp.trace(G) / jnp.maximum(jnp.sum(mask), 1.0) + jnp.finfo(G.dtype).tiny)
+
+
+def robust_weights(F: jnp.ndarray, A: jnp.ndarray, mask: jnp.ndarray, ridge: float = 1e-3, iterations: int = 5,
+                   delta=None, tuning: float = 1.345) -> jnp.ndarray:
+    """Huber weights of the ``k`` neighbours in the local linear model ``f_j = J a_j`` (IRLS).
+
+    ``F (k, p)``: each neighbour's displacement features (``p = 6 n``: rotation vector and half
+    translation of every point), ``A (k, m)``: its actuation, ``mask (k,)``. Each iteration fits
+    ``J`` by weighted ridge least squares (``ridge`` relative, as ``command_lift``), takes each
+    neighbour's residual norm ``r_j = |f_j - J a_j|`` and sets ``omega_j = min(1, delta / r_j)``:
+    iteratively reweighted least squares for ``min_J sum_j huber_delta(r_j)`` (the Huber
+    M-estimate on whole observations: a displacement spoiled by a tracker glitch or a stick-slip
+    jump is down-weighted as one). ``delta``: fixed, or (``None``) ``tuning`` times the robust scale
+    ``1.4826 * median(r)`` of the current residuals. Returns ``omega (k,)`` (0 where masked).
+    """
+    dtype = F.dtype
+    m = A.shape[1]
+    A = A * mask[:, None]
+    F = F * mask[:, None]
+
+    def fit(omega):
+        G = A.T @ (omega[:, None] * A)
+        G = G + _ridge_lam(G, mask, ridge) * jnp.eye(m, dtype=dtype)
+        return jnp.linalg.solve(G, A.T @ (omega[:, None] * F)).T  # (p, m)
+
+    def body(omega, _):
+        J = fit(omega)
+        r = safe_norm(F - A @ J.T)
+        if delta is None:
+            valid = mask > 0
+            scale = 1.4826 * jnp.nanmedian(jnp.where(valid, r, jnp.nan))
+            d = tuning * jnp.maximum(scale, jnp.finfo(dtype).tiny)
+        else:
+            d = jnp.asarray(delta, dtype)
+        omega = jnp.where(r > d, d / jnp.maximum(r, jnp.finfo(dtype).tiny), 1.0) * mask
+        return omega, None
+
+    omega, _ = jax.lax.scan(body, mask.astype(dtype), None, length=iterations)
+    return omega
+
+
+def dqreg_command(D, Qs, A, config: RegressionConfig = RegressionConfig(), bound: float = 0.1, ridge: float = 1e-3,
+                  point_mask=None, mask=None, act_mask=None, neighbour_weights=None):
+    """The fused regression (Eq. 29) over commands instead of free weights.
+
+    The weights are restricted to ``w = W b`` (``command_lift``): the
+    least-norm combination of the ``k`` neighbours whose actuation is the
+    command ``b``. The prediction ``dqlc(Qs_i, W b)`` is then a function of
+    the command alone (in the linearisation, the least-squares local
+    Jacobian of the neighbours' displacements on their actuations), so noise
+    in the remembered displacements cannot be combined, at no actuation,
+    into a displacement the command will not produce. ``b`` lies in the box
+    ``[-bound, bound]^m`` (a trust region in joint space).
+
+    Args:
+      D: ``(n, 8)`` desired displacements.
+      Qs: ``(n, k, 8)`` the points' displacements in the ``k`` neighbours.
+      A: ``(k, m)`` the neighbours' actuations.
+      config: solver settings (starts, Gauss-Newton steps, PGD; its weight box is not used).
+      bound: the box on every command entry (a number or a traced scalar).
+      ridge: relative Tikhonov term of ``command_lift``.
+      point_mask: ``(n,)``; mask: ``(k,)`` valid neighbours; act_mask: ``(m,)`` actuators that may move.
+      neighbour_weights: optional ``(k,)`` reliabilities of the neighbours (``robust_weights``).
+
+    Returns:
+      ``(b, w, dist)``: the command ``A^T w (m,)``, the weights ``w (k,)`` and
+      the achieved ``sum_i point_mask_i dq_dist(D_i, dqlc(Qs_i, w))``.
+    """
+    Qs = as_float(Qs)
+    if Qs.ndim != 3 or Qs.shape[-1] != 8:
+        raise ValueError(f"dqreg_command takes Qs (n, k, 8), got {Qs.shape}")
+    n, k = Qs.shape[0], Qs.shape[1]
+    A = jnp.asarray(A, Qs.dtype)
+    if A.ndim != 2 or A.shape[0] != k:
+        raise ValueError(f"dqreg_command takes A (k={k}, m), got {A.shape}")
+    m = A.shape[1]
+    D = jnp.asarray(D, Qs.dtype)
+    if D.shape != (n, 8):
+        raise ValueError(f"dqreg_command takes D ({n}, 8) for Qs {Qs.shape}, got {D.shape}")
+    _, mask, _ = _prepare(Qs[0], mask, None, D)
+    pm = jnp.ones((n,), Qs.dtype) if point_mask is None else jnp.asarray(point_mask).astype(Qs.dtype)
+    am = jnp.ones((m,), Qs.dtype) if act_mask is None else jnp.asarray(act_mask).astype(Qs.dtype)
+    W = command_lift(A, mask, ridge, neighbour_weights) * am[None, :]  # (k, m)
+    hi = jnp.asarray(bound, Qs.dtype)
+    lo = -hi
+    delta2 = jnp.asarray(config.smoothing**2, Qs.dtype)
+    irls = config.fused_objective == "sum_dist"
+
+    def per_point_sq(b):
+        w = W @ b
+        return dq_dist_sq(D, dqlc(Qs, jnp.broadcast_to(w, (n, k))))
+
+    def objective(b):
+        d2 = per_point_sq(b)
+        return jnp.sum(pm * d2) if not irls else jnp.sum(pm * jnp.sqrt(d2 + delta2))
+
+    if config.warm_start == "zero":
+        b0 = jnp.zeros((m,), Qs.dtype)
+    else:
+        F = jnp.einsum("nkf,kp->npf", displacement_features(Qs) * (pm > 0)[:, None, None], W)  # features of each command entry
+        b0 = _linear_start(F, displacement_features(D), am, lo, hi, config)
+        if config.warm_start == "gauss_newton":
+            b0 = _gauss_newton(D, Qs, pm, am, b0, config, irls=irls, L=W, lo=lo, hi=hi)
+    # Adam's steps are absolute: the weights' learning rate, scaled from the weight box to the command box.
+    b = _solve(objective, b0, am, config, config.fused_iterations, config.fused_learning_rate * hi, lo=lo, hi=hi)
+    w = W @ b
+    return A.T @ w, w, jnp.sum(pm * safe_sqrt(per_point_sq(b)))

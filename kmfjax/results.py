@@ -21,7 +21,8 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     """One row per episode from ``run_episodes`` output.
 
     Columns: ``episode``, ``success``, ``steps``, ``explore_steps``,
-    ``discovery_steps``, ``failure_reason`` (``none``/``budget``/``numerical``),
+    ``discovery_steps``, ``failure_reason`` (``controller.REASONS``: none, budget, numerical,
+    tracker, unsettled),
     ``final_dist_<i>`` per control point, ``final_dist_max``, ``final_q<j>`` (joint
     positions at the end, for plots), ``wall_s``, plus
     one constant column per ``meta`` item (experiment, robot, seed, ...).
@@ -52,11 +53,26 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     return df
 
 
+#: Per-point trace arrays ``(B, T, n)`` and the columns they become.
+_POINT_COLUMNS = {"dist": "distance", "true_dist": "true_distance", "lost": "lost", "surprise": "surprise",
+                  "threshold": "threshold"}
+#: Per-step trace arrays ``(B, T)`` (repeated on every point's row).
+_STEP_COLUMNS = ("residual", "step_size", "radius", "memory")
+
+
 def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_names=None) -> pd.DataFrame:
     """Long table of traces: one row per (episode, step, point).
 
-    Columns: ``episode``, ``step``, ``point``, ``distance``, ``phase`` and the
-    joint positions ``q0..q{m-1}`` at the end of the step (for plots).
+    Columns: ``episode``, ``step``, ``point``, ``distance`` (as the controller observed it, before
+    the step's command), ``phase`` (``controller.PHASES``, ``hold`` on a frame where the controller
+    held), the joint positions ``q0..q{m-1}`` at the end of the step (for plots) and, where the
+    trace has them: ``true_distance`` (without tracker noise), ``lost`` (the tracker lost the
+    point), KMF's diagnostics ``surprise`` and ``threshold`` (the discrepancy test of the last
+    exploitation step, 0 where none was judged), ``residual``, ``step_size``, ``radius``
+    (the joint-step bound in use), ``memory`` (observations held), and ``neighbours_explore``,
+    ``neighbours_exploit`` and ``neighbour_age`` (how many of the exploitation step's neighbours
+    were recorded after an exploration or an exploitation command, and their median age in
+    steps; -1 on other steps).
     """
     tr = results["trace"]
     dist = np.asarray(tr["dist"])  # (B, T, n)
@@ -67,15 +83,24 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     ep = np.repeat(np.arange(first_index, first_index + B), T * n)
     stp = np.tile(np.repeat(np.arange(T), n), B)
     pt = np.tile(np.asarray(names, dtype=object), B * T)
-    df = pd.DataFrame(
-        {
-            "episode": ep,
-            "step": stp,
-            "point": pt,
-            "distance": dist.reshape(-1),
-            "phase": pd.Categorical.from_codes(np.repeat(phase.reshape(-1), n), categories=list(PHASES)),
-        }
-    )
+    df = pd.DataFrame({"episode": ep, "step": stp, "point": pt})
+    for key, col in _POINT_COLUMNS.items():
+        if key in tr:
+            df[col] = np.asarray(tr[key]).reshape(-1)
+    df["phase"] = pd.Categorical.from_codes(np.repeat(phase.reshape(-1), n), categories=list(PHASES))
+    for key in _STEP_COLUMNS:
+        if key in tr:
+            df[key] = np.repeat(np.asarray(tr[key]).reshape(-1), n)
+    if "neighbour_source" in tr:
+        src = np.asarray(tr["neighbour_source"])  # (B, T, k), -1 where none
+        age = np.asarray(tr["neighbour_age"]).astype(float)
+        used = src >= 0
+        df["neighbours_explore"] = np.repeat(np.sum(src == PHASES.index("exploration"), axis=-1).reshape(-1), n)
+        df["neighbours_exploit"] = np.repeat(np.sum(src == PHASES.index("exploitation"), axis=-1).reshape(-1), n)
+        with warnings.catch_warnings():  # all-NaN rows (no neighbours used) are set to -1 below
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.where(used.any(-1), np.nanmedian(np.where(used, age, np.nan), axis=-1), -1.0)
+        df["neighbour_age"] = np.repeat(np.nan_to_num(med, nan=-1.0).reshape(-1), n)
     qrep = np.repeat(q.reshape(B * T, -1), n, axis=0)
     for j in range(q.shape[-1]):
         df[f"q{j}"] = qrep[:, j]

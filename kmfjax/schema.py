@@ -14,6 +14,7 @@ Layout of a composed config (``cfg``)::
     seed: int                the run's seed: targets and exploration keys
     sigma: float             success threshold (dq_dist), every controller
     budget: int              step budget, every controller
+    confirm: int             complete frames in a row within sigma before success, every controller
     dofs: [int]              enabled-joint counts, one cell each ([] = plant.n_enabled)
     arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
     robot: RobotSchema       a robot spec (kmfjax.robots.make)
@@ -113,12 +114,13 @@ def _schema_of(cls, name: str, drop=(), extra=()):
 
 #: ``kmfjax.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
 PlantSchema = _schema_of(PlantConfig, "PlantSchema")
-#: The KMF controller (``KMFConfig``) plus its ``name``; ``sigma`` and ``budget`` are top-level keys.
-#: ``damping`` and ``max_joint_step`` belong to the baselines (``kmfjax.baselines``); ``probe``
-#: and ``step_size`` are shared.
-ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "regression"),
-                              extra=[("name", str, field(default="kmf")), ("damping", float, field(default=0.02)),
-                                     ("max_joint_step", float, field(default=0.1))])
+#: The KMF controller (``KMFConfig``) plus its ``name`` and an optional ``label`` (its name in the
+#: results, e.g. ``kmf_paper``); ``sigma``, ``budget`` and ``confirm`` are
+#: top-level keys. ``damping`` belongs to the baselines (``kmfjax.baselines``); ``probe``,
+#: ``step_size`` and ``max_joint_step`` are shared.
+ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "confirm", "regression"),
+                              extra=[("name", str, field(default="kmf")), ("label", Optional[str], field(default=None)),
+                                     ("damping", float, field(default=0.02))])
 #: ``kmfjax.regression.RegressionConfig``.
 RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
 
@@ -136,7 +138,8 @@ class TaskSchema:
 
 @dataclasses.dataclass
 class EngineSchema:
-    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; tracker noise;
+    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; the tracker's
+    noise and marker dropouts (``kmfjax.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
     ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
@@ -146,6 +149,8 @@ class EngineSchema:
     trace: bool = False
     noise_pos: float = 0.0
     noise_rot: float = 0.0
+    dropout_rate: float = 0.0
+    dropout_burst: int = 1
     devices: int = 1
     dtype: str = "float32"
     compilation_cache: Optional[str] = "~/.cache/kmfjax/xla"
@@ -172,6 +177,7 @@ class RunSchema:
     seed: int = 0
     sigma: float = 0.03
     budget: int = 150
+    confirm: int = 3
     dofs: List[int] = field(default_factory=list)
     arrangements: Dict[str, List[str]] = field(default_factory=dict)
     progress: bool = True

@@ -227,7 +227,7 @@ def test_noise_and_gravity_really_change_the_plant():
     # Tracker noise: the engine is configured with it, and observations differ from the truth.
     eng = _plan("tracker_noise").engine
     assert (eng.noise_pos, eng.noise_rot) == (0.001, 0.005)
-    from kmfjax.engine import _noisy
+    from kmfjax.tracker import noisy as _noisy
 
     obs = observe(p0, s0)
     noisy = _noisy(obs, jax.random.key(0), jnp.asarray([eng.noise_pos, eng.noise_rot]))

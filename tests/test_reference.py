@@ -56,10 +56,10 @@ def test_mujoco_site_poses_become_dqs(rng):
 
 @pytest.fixture(scope="module")
 def workload():
-    # A budget at which about half of the episodes arrive, so the comparison can fail. Chunks of
-    # 2, traced: the smoke runs' compiled program (tests/conftest.py SMALL), shared through the cache.
+    # A budget at which about half of the episodes arrive, so the comparison can fail. The paper's
+    # controller, which the reference implements; chunks of 2, traced (tests/conftest.py SMALL).
     cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=30", "engine.chunk_size=2",
-                          "engine.trace=true", "progress=false"])
+                          "engine.trace=true", "progress=false", "controller=kmf_paper"])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
     return cfg, p, cell_inputs(cfg, p, p.cells[0], key), jax.random.fold_in(key, 1)
@@ -99,3 +99,6 @@ def test_reference_rejects_what_it_does_not_implement(workload):
     with pytest.raises(ValueError, match="combine='fused' with discovery='oracle'"):
         reference.run_episode(reference.KinematicArm(c.robot), c.tasks.start_q[0], c.tasks.targets[0], c.S,
                               dataclasses.replace(p.controller, combine="mean"), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="the paper's controller"):
+        reference.run_episode(reference.KinematicArm(c.robot), c.tasks.start_q[0], c.tasks.targets[0], c.S,
+                              dataclasses.replace(p.controller, weights="least_norm"), np.random.default_rng(0))

@@ -1,6 +1,7 @@
 # @package _global_
 # KMF against the baselines on the same random targets (3 control points), per scenario:
-#   kmfjax -m experiment=compare      (every controller x every scenario below)
+#   kmfjax -m experiment=compare      (every controller x every scenario below; kmf_paper is the
+#                                      KMF controller in the paper's form)
 # then: python experiments/compare.py multirun/compare/<date_time>
 defaults:
   - override /task: random
@@ -10,5 +11,5 @@ episodes: 1000
 hydra:
   sweeper:
     params:
-      controller: kmf,broyden,dls
-      scenario: nominal,gravity,friction,joint_limits,link_change,link_change_mid,tracker_noise
+      controller: kmf,kmf_paper,broyden,dls
+      scenario: nominal,tracker_noise,tracker_noise_2mm,tracker_dropout,gravity,soft_servo,friction,joint_limits,link_change,link_change_mid

@@ -3,9 +3,10 @@
 One episode at a time in a Python loop, float64 NumPy, SciPy's SLSQP for the
 regression (bounds on the weights, gradients by SciPy's finite differences,
 as MATLAB's ``fmincon`` in the paper), C MuJoCo's ``mj_kinematics`` for the
-plant. Same algorithm and defaults as ``kmfjax.controller`` with
-``combine="fused"`` and ``discovery="oracle"`` (the defaults), on the
-kinematic plant: record -> discrepancy check -> termination -> explore
+plant. The algorithm of ``kmfjax.controller`` in the paper's form
+(``controller=kmf_paper``: free weights, no dither, a fixed step bound, the
+fixed discrepancy test; ``combine="fused"``, ``discovery="oracle"``), on the
+kinematic plant with an exact tracker: record -> discrepancy check -> termination -> explore
 (uniform in ``[-tau, tau]`` on the assigned actuators) or exploit (the ``k``
 nearest memories by summed distance, the fused regression of Eq. 29 toward
 the intermediate target ``sclerp(q, d_f, min(1, step_size / dq_dist))``,
@@ -106,6 +107,13 @@ class _Memory:
 def _check(config) -> None:
     if config.combine != "fused" or config.discovery != "oracle":
         raise ValueError("the reference implements combine='fused' with discovery='oracle' (the defaults) only")
+    paper = {"weights": "free", "dither": 0.0, "surprise": "fixed", "trust": "fixed", "robust": "none"}
+    other = {k: getattr(config, k) for k, v in paper.items() if getattr(config, k) != v}
+    if config.n_reexplore not in (None, config.n_explore):
+        other["n_reexplore"] = config.n_reexplore
+    if other:
+        raise ValueError(f"the reference implements the paper's controller (conf/controller/kmf_paper.yaml: "
+                         f"{paper}, n_reexplore = n_explore) only, got {other}")
 
 
 def run_episode(arm: KinematicArm, start_q, targets, S, config, rng: np.random.Generator) -> dict:
