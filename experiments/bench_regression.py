@@ -26,12 +26,12 @@ import kmfjax.dq as kd
 from kmfjax.regression import RegressionConfig, dqreg
 
 
-def make_problems(seed: int, n: int, k: int = 4, angle: float = 0.1, trans: float = 0.01):
+def make_problems(seed: int, n: int, k: int = 4, angle: float = 0.1, trans: float = 0.01, weight: float = 1.5):
     """Random regression problems like the controller's (float64 NumPy).
 
     Observations: displacements with rotation angle uniform in ``[0, angle]``
     about random axes and Gaussian translations of scale ``trans``. Desired
-    displacement: a combination with weights uniform in [-1.5, 1.5]; for odd
+    displacement: a combination with weights uniform in ``[-weight, weight]``; for odd
     problems perturbed out of the observations' span.
     """
     rng = np.random.default_rng(seed)
@@ -40,7 +40,7 @@ def make_problems(seed: int, n: int, k: int = 4, angle: float = 0.1, trans: floa
     theta = rng.uniform(0, angle, (n, k, 1))
     r = np.concatenate([np.cos(theta / 2), np.sin(theta / 2) * axis], -1)
     t = trans * rng.normal(size=(n, k, 3))
-    w_true = rng.uniform(-1.5, 1.5, (n, k))
+    w_true = rng.uniform(-weight, weight, (n, k))
     with jax.enable_x64(True):
         Q = kd.dq_from_pose(t, r)
         d = kd.dqlc(Q, w_true)
@@ -96,6 +96,9 @@ def main(argv=None):
     ap.add_argument("--oracle", type=int, default=200, help="problems solved by SLSQP for the gap")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--k", type=int, default=4)
+    ap.add_argument("--angle", type=float, nargs="+", default=[0.1, 0.4],
+                    help="largest rotation of the observations (rad); one table block per value")
+    ap.add_argument("--trans", type=float, default=0.01, help="translation scale of the observations (m)")
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
     args = ap.parse_args(argv)
     if args.quick:

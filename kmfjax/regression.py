@@ -83,7 +83,12 @@ class RegressionConfig:
         the box-clipped linearised least-squares solution) or
         ``"gauss_newton"`` (the linear start refined by ``gn_steps``
         projected Gauss-Newton steps on the exact residual).
-      gn_steps: Gauss-Newton refinements of the ``"gauss_newton"`` start.
+      gn_steps: Gauss-Newton refinements of the ``"gauss_newton"`` start of the per-point
+        ``dqreg``. 8 (was 3): on problems with rotations up to 0.4 rad and translations of 2 cm
+        (weights in [-1, 1], half of the targets off the span), 3 steps left 1.7% of 300 problems
+        more than 1e-3 above the float64 SLSQP optimum (up to 3.7e-3, mostly targets exactly in
+        the span), 8 none (max gap 6e-4) (``experiments/bench_regression.py --angle 0.4``).
+      fused_gn_steps: the same for ``dqreg_fused`` and ``dqreg_command`` (3: the engine step's cost).
       qp_iterations: FISTA iterations of the box-constrained quadratic
         subproblem of the linear start and of every Gauss-Newton step
         (``box_qp``); 0 clips the unconstrained solution to the box instead.
@@ -101,7 +106,8 @@ class RegressionConfig:
     w_min: float = -2.0
     w_max: float = 2.0
     warm_start: Literal["zero", "linear", "gauss_newton"] = "gauss_newton"
-    gn_steps: int = 3
+    gn_steps: int = 8
+    fused_gn_steps: int = 3
     ridge: float = 1e-6
     fused_objective: Literal["sum_dist", "sum_sq"] = "sum_dist"
     smoothing: float = 1e-6
@@ -117,6 +123,8 @@ class RegressionConfig:
             )
         if not int(self.gn_steps) >= 0:
             raise ValueError(f"regression.gn_steps must be >= 0, got {self.gn_steps}")
+        if not int(self.fused_gn_steps) >= 0:
+            raise ValueError(f"regression.fused_gn_steps must be >= 0, got {self.fused_gn_steps}")
         if not int(self.qp_iterations) >= 0:
             raise ValueError(f"regression.qp_iterations must be >= 0, got {self.qp_iterations}")
         if self.fused_objective not in ("sum_dist", "sum_sq"):
@@ -245,8 +253,8 @@ def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndar
 
 
 def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool = False, L=None, lo=None,
-                  hi=None) -> jnp.ndarray:
-    """``config.gn_steps`` projected, ridge-damped Gauss-Newton steps from ``w``.
+                  hi=None, steps: int | None = None) -> jnp.ndarray:
+    """``steps`` (default ``config.gn_steps``) projected, ridge-damped Gauss-Newton steps from ``w``.
 
     With ``irls`` the point weights are divided by the points' current
     distances at every step (iteratively reweighted least squares), so the
@@ -297,18 +305,18 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
         w = jnp.where(take_new, w_new, jnp.where(take_half, w_half, w))
         return (w, jnp.where(take_new, f_new, jnp.where(take_half, f_half, f))), None
 
-    (w, _), _ = jax.lax.scan(step, (w, total(w)), None, length=config.gn_steps)
+    (w, _), _ = jax.lax.scan(step, (w, total(w)), None, length=config.gn_steps if steps is None else int(steps))
     return w
 
 
-def _start(D, Qs, weights, mask, config: RegressionConfig, irls: bool = False) -> jnp.ndarray:
+def _start(D, Qs, weights, mask, config: RegressionConfig, irls: bool = False, fused: bool = False) -> jnp.ndarray:
     """The configured starting point, ``(k,)``."""
     k = Qs.shape[1]
     if config.warm_start == "zero":
         return jnp.zeros(k, Qs.dtype)
     w = linear_warm_start(D, Qs * (weights > 0)[:, None, None], mask, config)
     if config.warm_start == "gauss_newton":
-        w = _gauss_newton(D, Qs, weights, mask, w, config, irls=irls)
+        w = _gauss_newton(D, Qs, weights, mask, w, config, irls=irls, steps=config.fused_gn_steps if fused else None)
     return w
 
 
@@ -424,7 +432,7 @@ def dqreg_fused(D, Qs, config: RegressionConfig = RegressionConfig(), point_mask
         return jnp.sum(pm * jnp.sqrt(d2 + delta2))
 
     if w0 is None:
-        w0 = _start(D, Qs, pm, mask, config, irls=config.fused_objective == "sum_dist")
+        w0 = _start(D, Qs, pm, mask, config, irls=config.fused_objective == "sum_dist", fused=True)
     w = _solve(objective, w0, mask, config, config.fused_iterations, config.fused_learning_rate)
     return w, jnp.sum(pm * safe_sqrt(per_point_sq(w)))
 
@@ -552,7 +560,7 @@ def dqreg_command(D, Qs, A, config: RegressionConfig = RegressionConfig(), bound
         F = jnp.einsum("nkf,kp->npf", displacement_features(Qs) * (pm > 0)[:, None, None], W)  # features of each command entry
         b0 = _linear_start(F, displacement_features(D), am, lo, hi, config)
         if config.warm_start == "gauss_newton":
-            b0 = _gauss_newton(D, Qs, pm, am, b0, config, irls=irls, L=W, lo=lo, hi=hi)
+            b0 = _gauss_newton(D, Qs, pm, am, b0, config, irls=irls, L=W, lo=lo, hi=hi, steps=config.fused_gn_steps)
     # Adam's steps are absolute: the weights' learning rate, scaled from the weight box to the command box.
     b = _solve(objective, b0, am, config, config.fused_iterations, config.fused_learning_rate * hi, lo=lo, hi=hi)
     w = W @ b

@@ -17,14 +17,16 @@
 #
 # Reads a `compare` multirun (`kmfjax -m experiment=compare`: every controller x every
 # scenario on the same random targets) and plots the success rate within the budget
-# (Wilson 95% intervals), the steps of the successful episodes and the final accuracy.
-# Where the multirun is missing under `DATA`, it is run first (at full size that is
-# 21 jobs of 1,000 episodes: better on a GPU).
+# (Wilson 95% intervals), the steps of the successful episodes and the final accuracy;
+# then the `noise_sweep` multirun: success against the tracker's noise. Where a multirun is
+# missing under `DATA`, it is run first (at full size that is 40 and 15 jobs of 1,000
+# episodes: better on a GPU).
 
 # %% tags=["parameters"]
 DATA = "outputs/notebooks"  # the multirun is DATA/baselines
 EPISODES = None  # None: 1,000 random targets per job
 SWEEP = []  # extra sweep overrides, e.g. ["controller=kmf,dls", "scenario=nominal,gravity"]
+NOISE_SWEEP = []  # extra overrides of the noise sweep (DATA/noise), e.g. ["controller=kmf", "tracker=exact,noise_2mm"]
 
 # %%
 from pathlib import Path
@@ -81,5 +83,28 @@ ax.set_yscale("log")
 ax.set_xticks(positions)
 ax.set_xticklabels(labels, rotation=90, fontsize=7)
 ax.set_ylabel("final dq_dist (max over points)")
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
+# Success against tracker noise (`experiment=noise_sweep`): position noise per axis, with the
+# rotation noise in lockstep (0.5 degrees per mm); bands are Wilson 95% intervals.
+
+# %%
+from kmfjax.stats import wilson_interval
+
+noise_dir = kmfjax.ensure_run(Path(DATA) / "noise", ["experiment=noise_sweep", *size, *NOISE_SWEEP], multirun=True)
+noise = kmfjax.load(noise_dir)
+fig, ax = plt.subplots(figsize=(6, 3.8))
+for c, g in noise.groupby("controller", sort=False):
+    per = g.groupby("noise_pos")["success"].agg(["sum", "count"]).sort_index()
+    ci = np.array([wilson_interval(int(a), int(b)) for a, b in zip(per["sum"], per["count"])])
+    mm = per.index.to_numpy() * 1e3
+    ax.plot(mm, per["sum"] / per["count"], "o-", label=c)
+    ax.fill_between(mm, ci[:, 0], ci[:, 1], alpha=0.2)
+ax.set_xlabel("tracker noise: position std per axis (mm); rotation 0.5 degrees per mm")
+ax.set_ylabel("success within the budget")
+ax.set_ylim(0, 1.02)
+ax.legend()
 fig.tight_layout()
 plt.show()

@@ -135,3 +135,13 @@ def compare_run(runs_root, paper_runs):
     """A small ``compare`` multirun (KMF, two scenarios) into ``runs_root/baselines``; it reuses the
     robustness run's compiled episodes (tracker noise is data, not a new compilation)."""
     return _multirun(["experiment=compare", *COMPARE, *SMALL], runs_root / "baselines")
+
+
+NOISE = ["controller=kmf", "tracker=exact,noise_2mm"]
+
+
+@pytest.fixture(scope="session")
+def noise_run(runs_root, paper_runs):
+    """A small ``noise_sweep`` multirun (KMF, two noise levels) into ``runs_root/noise``; it reuses the
+    robustness run's compiled episodes (tracker noise is data)."""
+    return _multirun(["experiment=noise_sweep", *NOISE, *SMALL], runs_root / "noise")

@@ -109,7 +109,7 @@ def _check_smoke(smoke, controller):
         assert len(ep) == 2 and set(ep["controller"]) == {controller} and set(ep["scenario"]) == {sc}
         assert np.isfinite(ep["final_dist_max"]).all() and (ep["steps"] <= 150).all()
         assert (ep.loc[ep["success"], "final_dist_max"] < 0.03).all()
-        assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "tracker"}, (sc, ep["failure_reason"])
+        assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "tracker", "unsettled"}, (sc, ep["failure_reason"])
 
 
 @pytest.mark.xdist_group("baselines_broyden")

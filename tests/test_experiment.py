@@ -42,7 +42,7 @@ def test_experiment_tables_and_summary_agree(name, paper_runs, runs_root):
     assert [f"final_q{j}" for j in range(m)] == [c for c in ep.columns if c.startswith("final_q")]
     assert [f"target_q{j}" for j in range(m)] == [c for c in ep.columns if c.startswith("target_q")]
     assert ep["success"].dtype == bool and ep["steps"].dtype.kind == "i"
-    assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "numerical", "tracker"}
+    assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "numerical", "tracker", "unsettled"}
     assert (ep["experiment"] == name).all() and (ep["robot"] == "continuum9").all()
     # Successes are within sigma at the end and took at most the budget.
     ok = ep["success"]

@@ -7,7 +7,7 @@ from pathlib import Path
 import jupytext
 import nbformat
 import pytest
-from conftest import COMPARE, SWEEP
+from conftest import COMPARE, NOISE, SWEEP
 from nbclient import NotebookClient
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
@@ -15,7 +15,7 @@ NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.py"))
 
 
 def test_the_notebooks_exist():
-    assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines"]
+    assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines", "05_diagnostics"]
 
 
 def _with_parameters(nb, params: dict):
@@ -28,7 +28,7 @@ def _with_parameters(nb, params: dict):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, tmp_path):
+def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, noise_run, tmp_path):
     nb = jupytext.read(NOTEBOOKS / f"{name}.py")
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
     params = {"DATA": str(runs_root), "EPISODES": 2}
@@ -36,6 +36,9 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
         params["SWEEP"] = SWEEP
     if name == "04_baselines":
         params["SWEEP"] = COMPARE
+        params["NOISE_SWEEP"] = NOISE
+    if name == "05_diagnostics":
+        params["RUN"] = "robustness"  # the fixtures' traced robustness run (tests/conftest.py SMALL)
     nb = _with_parameters(nb, params)
     before = {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")}
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
