@@ -202,7 +202,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="kinematic batch 2, budget 30, 1 reference episode")
     ap.add_argument("--controllers", default="kmf", help="comma-separated controller configs (conf/controller); "
                     "the batch sweep runs each, the first also for the reference and the split, and prints the "
-                    "ratio of their per-step costs")
+                    "ratio of their per-step costs; 'kmf+controller.k=12' adds overrides")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
     batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
@@ -235,7 +235,8 @@ def main(argv=None):
 
     def sweep_plant(plant, controller=controllers[0]):
         sizes = batches if plant == "kinematic" else other
-        cfg, p, c, key = workload([f"plant={plant}", f"controller={controller}", *extra], max(sizes))
+        name, *more = controller.split("+")  # "kmf+controller.k=12": a controller config with overrides
+        cfg, p, c, key = workload([f"plant={plant}", f"controller={name}", *more, *extra], max(sizes))
         for B in sizes:
             r = {"plant": plant, "controller": controller, **time_batch(p, c, key, B)}
             rows.append(r)
@@ -258,9 +259,9 @@ def main(argv=None):
         df = pd.DataFrame([r for r in rows if r["plant"] == ordered[0]])
         wide = df.pivot(index="batch", columns="controller", values="iterations/s")[controllers]
         for c_name in controllers[1:]:
-            wide[f"cost {controllers[0]} / {c_name}"] = wide[c_name] / wide[controllers[0]]
-        print(f"\nPer-step cost side by side ({ordered[0]} plant; iterations/s, and the cost ratio = "
-              f"the other's iterations/s / {controllers[0]}'s):")
+            wide[f"cost of {c_name} / {controllers[0]}"] = wide[controllers[0]] / wide[c_name]
+        print(f"\nPer-step cost side by side ({ordered[0]} plant; iterations/s, and the cost of each per step "
+              f"relative to {controllers[0]}'s = {controllers[0]}'s iterations/s / its iterations/s):")
         print(wide.to_string(float_format="{:.4g}".format), flush=True)
     cfg, p, c, key = first if ordered[0] == "kinematic" else workload(["plant=kinematic", *extra], max(batches))
     R = 1 if args.quick else args.reference

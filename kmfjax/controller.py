@@ -110,7 +110,7 @@ class KMFConfig:
       at >= 0.99.
     """
 
-    k: int = 24
+    k: int = 16
     sigma: float = 0.03
     budget: int = 150
     step_size: float = 0.08
@@ -118,7 +118,7 @@ class KMFConfig:
     n_explore: int = 12
     n_reexplore: int | None = 0
     discrepancy: float = 0.02
-    capacity: int = 96
+    capacity: int = 80
     combine: Literal["mean", "per_actuator", "end_effector", "fused"] = "fused"
     h_weights: tuple[float, ...] | None = None
     discovery: Literal["probe", "oracle"] = "oracle"

@@ -78,6 +78,9 @@ class RegressionConfig:
       fused_iterations: PGD iterations of ``dqreg_fused`` after its start
         (its sum of distances is less smooth than a sum of squares).
       fused_learning_rate: initial step of those iterations.
+      command_iterations: PGD iterations of ``dqreg_command`` after its Gauss-Newton start (10: on
+        the robustness task, 10 and 40 gave the same success on every scenario measured, 40 at
+        1.3x the engine step's cost; ``controller.KMFConfig`` documents the numbers).
       w_min, w_max: the box on every weight.
       warm_start: ``"zero"`` (start at ``w = 0``), ``"linear"`` (start at
         the box-clipped linearised least-squares solution) or
@@ -113,6 +116,7 @@ class RegressionConfig:
     smoothing: float = 1e-6
     qp_iterations: int = 60
     fused_learning_rate: float = 0.01
+    command_iterations: int = 10
 
     def __post_init__(self):
         if self.optimizer not in ("adam", "sgd"):
@@ -133,6 +137,8 @@ class RegressionConfig:
             )
         if not int(self.iterations) >= 1:
             raise ValueError(f"regression.iterations must be >= 1, got {self.iterations}")
+        if not int(self.command_iterations) >= 1:
+            raise ValueError(f"regression.command_iterations must be >= 1, got {self.command_iterations}")
         if not int(self.fused_iterations) >= 1:
             raise ValueError(f"regression.fused_iterations must be >= 1, got {self.fused_iterations}")
         if not self.learning_rate > 0:
@@ -562,6 +568,6 @@ def dqreg_command(D, Qs, A, config: RegressionConfig = RegressionConfig(), bound
         if config.warm_start == "gauss_newton":
             b0 = _gauss_newton(D, Qs, pm, am, b0, config, irls=irls, L=W, lo=lo, hi=hi, steps=config.fused_gn_steps)
     # Adam's steps are absolute: the weights' learning rate, scaled from the weight box to the command box.
-    b = _solve(objective, b0, am, config, config.fused_iterations, config.fused_learning_rate * hi, lo=lo, hi=hi)
+    b = _solve(objective, b0, am, config, config.command_iterations, config.fused_learning_rate * hi, lo=lo, hi=hi)
     w = W @ b
     return A.T @ w, w, jnp.sum(pm * safe_sqrt(per_point_sq(b)))

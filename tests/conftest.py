@@ -69,7 +69,7 @@ def paper_runs(runs_root):
     from kmfjax.cli import compose
 
     out = {}
-    for name in ("table2", "table4", "robustness", "smoke", "compare"):
+    for name in ("table2", "table4", "robustness", "smoke", "compare", "noise_sweep"):
         cfg = compose([f"experiment={name}", *SMALL])
         out[name] = (cfg, experiment.run(cfg, runs_root / name))
     return out

@@ -72,10 +72,10 @@ def test_bad_baseline_values():
 
 def test_every_scenario_file_is_listed():
     assert SCENARIOS == ["friction", "gravity", "joint_limits", "link_change", "link_change_mid", "nominal",
-                         "tracker_noise"]
+                         "soft_servo", "tracker_dropout", "tracker_noise", "tracker_noise_2mm"]
     sweep = compose(["experiment=compare"], return_hydra=True).hydra.sweeper.params
     assert set(sweep["scenario"].split(",")) == set(SCENARIOS)
-    assert sweep["controller"].split(",") == ["kmf", "broyden", "dls"]
+    assert sweep["controller"].split(",") == ["kmf", "kmf_paper", "broyden", "dls"]
 
 
 def _smoke(root, controller):
@@ -207,8 +207,9 @@ def test_kmf_memory_survives_a_change_unless_reset():
 
 def test_noise_and_gravity_really_change_the_plant():
     # Gravity: the scenario's plant is dynamic with gravity and finite gains, and the joints sag.
+    assert (_plan("soft_servo").plant.kp, _plan("soft_servo").plant.damping) == (2000.0, 4.0)
     plan = _plan("gravity")
-    assert (plan.plant.mode, plan.plant.gravity, plan.plant.kp) == ("dynamic", True, 2000.0)
+    assert (plan.plant.mode, plan.plant.gravity, plan.plant.kp) == ("dynamic", True, 1000.0)
     robot = next(iter(plan.robots.values()))
     pg = make_plant(robot, plan.plant)
     p0 = make_plant(robot, dataclasses.replace(plan.plant, gravity=False))
@@ -218,7 +219,7 @@ def test_noise_and_gravity_really_change_the_plant():
     for _ in range(5):
         sg, s0 = actuate(pg, sg, jnp.zeros(9)), actuate(p0, s0, jnp.zeros(9))
     sag = np.abs(np.asarray(joint_positions(pg, sg) - q0)).max()
-    assert 1e-4 < sag < 0.05, sag  # measured: 4.4e-4 rad (light links, kp = 2000)
+    assert 5e-3 < sag < 0.05, sag  # 1.4 kg links on kp = 1e3 servos (0.022 rad at home)
     assert np.abs(np.asarray(joint_positions(p0, s0) - q0)).max() < 1e-5
     # Friction and joint limits reach the plant.
     assert _plan("friction").plant.frictionloss == 50.0

@@ -26,7 +26,7 @@ EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml"))
 
 
 def test_every_experiment_file_is_exercised():
-    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare"}
+    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare", "noise_sweep"}
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
@@ -68,8 +68,13 @@ def test_experiment_tables_and_summary_agree(name, paper_runs, runs_root):
 
     # steps.parquet (traces on): one row per episode, step and point.
     st = pd.read_parquet(out / "steps.parquet")
-    assert list(st.columns[:6]) == ["cell", "episode", "step", "point", "distance", "phase"]
-    assert [f"q{j}" for j in range(m)] == list(st.columns[6:])
+    assert list(st.columns[:5]) == ["cell", "episode", "step", "point", "distance"]
+    diagnostics = {"phase", "true_distance", "lost", "surprise", "threshold", "residual", "step_size", "radius",
+                   "memory", "neighbours_explore", "neighbours_exploit", "neighbour_age"}
+    assert diagnostics <= set(st.columns), diagnostics - set(st.columns)
+    assert [f"q{j}" for j in range(m)] == list(st.columns[-m:])
+    # Without tracker noise the observed distance is the true one.
+    np.testing.assert_array_equal(st["distance"], st["true_distance"])
     expect = sum(2 * (cfg.budget + 1) * len(c["points"]) for c in s["cells"])
     assert len(st) == expect
     # The last traced distance of an episode is its final distance.
