@@ -221,3 +221,18 @@ def test_compilation_cache_folder_is_set_unless_one_is_given(tmp_path):
     # A folder the user set wins; null (None) leaves JAX's default (no cache).
     assert run({**env, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "theirs")}, str(mine)) == [str(tmp_path / "theirs")] * 2
     assert run(env, "-") == ["None", "None"]
+
+
+def test_dropouts_never_end_an_episode_as_numerical(paper_runs, tmp_path):
+    """The smoke-size robustness run with 30% of frames missing (bursts up to 3; the same compiled
+    program: dropouts are data): holds exactly where a point is lost, no numerical endings."""
+    cfg = compose(["experiment=robustness", *SMALL, "episodes=4", "engine.dropout_rate=0.3", "engine.dropout_burst=3"])
+    experiment.run(cfg, tmp_path)
+    ep = pd.read_parquet(tmp_path / "episodes.parquet")
+    assert "numerical" not in set(ep["failure_reason"].astype(str)) and (ep["dropout_rate"] == 0.3).all()
+    st = pd.read_parquet(tmp_path / "steps.parquet")
+    live = st[st["phase"] != "done"]
+    lost = live.groupby(["episode", "step"])["lost"].any()
+    phase = live.groupby(["episode", "step"])["phase"].first()
+    assert lost.mean() > 0.3  # about 1 - 0.7^3 of the frames miss a point
+    assert (phase[lost] == "hold").all()

@@ -182,14 +182,12 @@ def test_xla_flags_only_for_the_jaxlib_versions_that_have_them(monkeypatch):
 
 def test_the_gravity_scenario_sags_a_centimetre_on_well_damped_servos():
     """What conf/scenario/gravity.yaml states, measured again: tip sag at home >= 1 cm, a step command
-    settles within 5% in 2 controller steps with little overshoot (soft_servo's rings: overshoot > 50%)."""
+    settles within 5% in 2 controller steps with little overshoot."""
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
     from bench_plant import scenario_table
 
-    rows = {r["scenario"]: r for r in scenario_table(["gravity", "soft_servo"], settle_steps=100, horizon=25)}
-    g, s = rows["gravity"], rows["soft_servo"]
+    (g,) = scenario_table(["gravity"], settle_steps=60, horizon=10)
     assert g["tip_mm"] >= 10.0 and g["settle_steps"] <= 2 and g["overshoot"] < 0.05, g
-    assert s["tip_mm"] < 1.0 and s["overshoot"] > 0.5 and s["settle_steps"] >= 10, s

@@ -1,8 +1,10 @@
-"""The noise-aware discrepancy test on a plant whose response is exactly linear, with tracker noise.
+"""The controller on a plant whose response is exactly linear: the noise-aware discrepancy test, and
+what a marker dropout does.
 
 Two control points translate by ``P (2, 3, m) q`` (no rotation: displacements are exactly linear in
-the command); the tracker adds 2 mm and 1 degree of noise. The
-controller never reaches its target (``sigma`` is tiny), so it exploits for the whole episode.
+the command); the tracker adds 2 mm and 1 degree of noise. The controller never reaches its target
+(``sigma`` is tiny), so it exploits for the whole episode. One compiled episode per rule serves
+every test here.
 """
 
 from __future__ import annotations
@@ -35,20 +37,24 @@ def _episode(rule: str):
     cfg = ctl.KMFConfig(k=8, capacity=32, budget=T, sigma=1e-9, surprise=rule, n_reexplore=3)
 
     @jax.jit
-    def run(key, change):
+    def run(key, change, drop=jnp.zeros((T, 2), bool), fill=jnp.nan):
+        """``drop (T, 2)``: the tracker reports that point as ``fill`` on that frame."""
         cs = ctl.init(cfg, jax.random.fold_in(key, 0), 2, M, S, tracker_noise=NOISE)
         targets = _poses(P, jnp.asarray([2.0, -1.5, 1.0]))  # far: the controller keeps moving
 
-        def body(carry, i):
+        def body(carry, x):
+            i, lost = x
             q, cs = carry
             plant = jnp.where(change & (i >= CHANGE), jnp.asarray(P_AFTER), jnp.asarray(P))
             obs = noisy(_poses(plant, q), jax.random.fold_in(key, i + 1), NOISE)
+            obs = jnp.where(lost[:, None], fill, obs)
             cs, b, info = ctl.step(cfg, cs, obs, targets)
             judged = info["threshold"][0] > 0
             fired = judged & jnp.any(info["surprise"] > info["threshold"])
-            return (q + b, cs), (judged, fired)
+            return (q + b, cs), (judged, fired, b, info["phase"], jnp.sum(cs.memory.valid), cs.steps, cs.reason)
 
-        return jax.lax.scan(body, (jnp.zeros(M), cs), jnp.arange(T))[1]
+        (q, _), out = jax.lax.scan(body, (jnp.zeros(M), cs), (jnp.arange(T), drop))
+        return q, out
 
     return run
 
@@ -59,9 +65,9 @@ def test_noise_alone_rarely_fires_and_a_change_fires_within_five_steps(rule):
     fires, judged, delays = 0, 0, []
     for seed in range(8):
         key = jax.random.key(seed)
-        j, f = map(np.asarray, run(key, False))
+        j, f = map(np.asarray, run(key, False)[1][:2])
         judged, fires = judged + j.sum(), fires + f.sum()
-        j, f = map(np.asarray, run(key, True))
+        j, f = map(np.asarray, run(key, True)[1][:2])
         after = np.flatnonzero(f[CHANGE:])
         delays.append(after[0] if len(after) else T)
     assert judged > 8 * 60  # mostly exploitation
@@ -72,5 +78,33 @@ def test_noise_alone_rarely_fires_and_a_change_fires_within_five_steps(rule):
 def test_the_fixed_threshold_fires_on_noise():
     """The control: the paper's fixed 0.02 threshold fires on much more than 5% of the same steps."""
     run = _episode("fixed")
-    j, f = map(np.asarray, run(jax.random.key(0), False))
+    j, f = map(np.asarray, run(jax.random.key(0), False)[1][:2])
     assert f.sum() / j.sum() > 0.2
+
+
+def test_a_dropout_burst_is_a_hold():
+    """Point 0 lost for 3 frames in exploitation: the episode goes on, nothing is recorded, b = 0, the
+    steps count; the result is bit for bit that of the same frames with every point lost (so nothing
+    of the frame leaks in) and of the frames reported as +inf instead of NaN."""
+    run = _episode("spec")
+    key = jax.random.key(4)
+    burst = np.zeros((T, 2), bool)
+    burst[20:23, 0] = True
+    q1, (_, _, b1, phase1, mem1, steps1, reason1) = run(key, False, jnp.asarray(burst))
+    both = burst.copy()
+    both[20:23, 1] = True
+    for drop, fill in ((both, jnp.nan), (burst, jnp.inf)):
+        q2, tr2 = run(key, False, jnp.asarray(drop), fill)
+        np.testing.assert_array_equal(np.asarray(q1), np.asarray(q2))
+        for a, b in zip((b1, phase1, mem1, steps1, reason1), tr2[2:]):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    b1, phase1, mem1, steps1 = map(np.asarray, (b1, phase1, mem1, steps1))
+    assert np.all(phase1[20:23] == ctl.HOLD) and np.all(phase1[:20] != ctl.HOLD) and phase1[23] != ctl.HOLD
+    assert np.all(b1[20:23] == 0) and np.any(b1[19] != 0) and phase1[19] == ctl.EXPLOIT
+    assert mem1[19] == mem1[20] == mem1[21] == mem1[22]  # nothing recorded for the lost frames
+    assert mem1[23] == mem1[22] + 1  # then the pending command's displacement, measured over the hold
+    np.testing.assert_array_equal(np.diff(steps1[19:24]), [1, 1, 1, 1])
+    assert not np.any(phase1 == ctl.DONE) and np.all(np.asarray(reason1) == ctl.REASON_NONE)
+    # Without the dropout the commands differ from frame 20 on, but not before.
+    _, (_, _, b0, *_rest) = run(key, False)
+    np.testing.assert_array_equal(np.asarray(b0)[:20], b1[:20])
