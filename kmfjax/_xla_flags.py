@@ -1,4 +1,4 @@
-"""XLA flags that make MJX usable on the CPU with jaxlib 0.10 (DESIGN.md section 6).
+"""XLA flags that make MJX usable on the CPU with jaxlib 0.10 (docs/design.md section 6).
 
 Measured here (2 cores, jaxlib 0.10.2, mujoco-mjx 3.17): without
 ``--xla_cpu_use_fusion_emitters=false`` a jitted ``mjx.kinematics`` of

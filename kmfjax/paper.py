@@ -1,4 +1,4 @@
-"""The paper's reported numbers (DESIGN.md section 5) and tables of ours beside them.
+"""The paper's reported numbers (docs/design.md section 5) and tables of ours beside them.
 
 The paper reports one run per setting; we report distributions over
 episodes. "steps" in our columns is the median number of commands over all

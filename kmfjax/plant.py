@@ -19,7 +19,7 @@ Modes (``PlantConfig.mode``):
   for the second half (then 0). Needs a robot with ``actuator="motor"``.
 
 "n DOF enabled" means the last ``n`` actuated joints move; the increments of
-the others are dropped (DESIGN.md section 4).
+the others are dropped (docs/design.md section 4).
 
 ``Plant`` and ``PlantState`` are pytrees: ``jax.vmap`` over a batch of states
 runs a batch of episodes, and the MJX model itself can be batched (per-episode

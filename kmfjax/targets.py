@@ -6,7 +6,7 @@ joint vector that produced the targets: for evaluation and plots only, never
 for a controller). Batches of tasks are ``Task``s whose arrays have a leading
 episode axis.
 
-Built-in tasks for ``continuum9`` (DESIGN.md section 5):
+Built-in tasks for ``continuum9`` (docs/design.md section 5):
 
 - ``table2``: from ``q = 0`` to the pose at ``q8 = 0.7, q9 = -0.5``; for the
   end effector this is the paper's printed Table 2 target, position

@@ -94,7 +94,7 @@ def test_dqlc_matches_eq16_transcription(rng, dtype, tol):
 
 
 def test_paper_table2_target_is_the_dh_pose_at_q8_q9():
-    """DESIGN.md section 1: the printed target equals the DH pose at q8=0.7, q9=-0.5."""
+    """docs/design.md section 1: the printed target equals the DH pose at q8=0.7, q9=-0.5."""
     q = np.zeros(9)
     q[7], q[8] = 0.7, -0.5
     T = dh_chain(q, a=0.05, alpha=CONTINUUM9_ALPHA)[-1]
@@ -111,7 +111,7 @@ def test_paper_table2_target_is_the_dh_pose_at_q8_q9():
 
 
 def test_continuum9_home_pose():
-    """DESIGN.md section 4: q = 0 puts the end effector at (0.45, 0, 0), ZYX (0, 0, pi)."""
+    """docs/design.md section 4: q = 0 puts the end effector at (0.45, 0, 0), ZYX (0, 0, pi)."""
     T = dh_chain(np.zeros(9), a=0.05, alpha=CONTINUUM9_ALPHA)[-1]
     with jax.enable_x64(True):
         ee = kd.dq_from_matrix(T)

@@ -1,5 +1,5 @@
 # The paper's Table 1: nine revolute joints, standard DH, a = 0.05 m, d = 0,
-# alternating twists, no base transform, gravity off (DESIGN.md section 4).
+# alternating twists, no base transform, gravity off (docs/design.md section 4).
 name: continuum9
 convention: standard
 dh:

@@ -1,4 +1,4 @@
-"""Dual-quaternion kernels of the paper's Section 3 (DESIGN.md sections 1-2).
+"""Dual-quaternion kernels of the paper's Section 3 (docs/design.md sections 1-2).
 
 Layouts: a quaternion is ``(..., 4)`` ``[w, x, y, z]`` (scalar first,
 Hamilton product); a dual quaternion is ``(..., 8)`` = ``vec8`` =

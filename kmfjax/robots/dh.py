@@ -189,7 +189,7 @@ def mjcf_from_dh(
     joint position) or ``"motor"`` (torque; the Eq. 18 pulse mode).
     ``limited``: whether MuJoCo enforces joint ranges with constraints (off
     by default: the plant clips commands to the range, which is much faster
-    in MJX, DESIGN.md section 6). ``tool``: optional fixed transform after the
+    in MJX, docs/design.md section 6). ``tool``: optional fixed transform after the
     last frame, ``{d, a, alpha, theta}`` in the same convention, with a site
     ``tool``.
     """
