@@ -143,26 +143,25 @@ def scenario_table(names, settle_steps: int = 200, horizon: int = 40, step: floa
         plant = c.plant
         home = jnp.asarray(c.robot.home, jnp.float32)
 
-        @jax.jit
-        def settle(s):
-            def one(st, _):
-                return actuate(plant, st, jnp.zeros_like(st.command)), None
-            return jax.lax.scan(one, s, None, length=settle_steps)[0]
+        tip_site = plant.site_ids[-1]
 
         @jax.jit
-        def respond(s):
-            def one(st, i):
-                st = actuate(plant, st, jnp.where(i == 0, step, 0.0) * jnp.ones_like(st.command))
-                return st, st.data.qpos[plant.qpos_adr]
-            return jax.lax.scan(one, s, jnp.arange(horizon))[1]
+        def trajectory(s, amplitude):
+            # One scan (one compilation): settle_steps of zero command, then one step command of
+            # `amplitude` on every joint, then zero commands for the rest of the horizon.
+            def one(st, a):
+                st = actuate(plant, st, a * jnp.ones_like(st.command))
+                return st, (st.data.qpos[plant.qpos_adr], st.data.site_xpos[tip_site])
+            return jax.lax.scan(one, s, amplitude)[1]
 
         s0 = reset(plant, home)
-        rest = settle(s0)
-        q_rest = np.asarray(rest.data.qpos[plant.qpos_adr])
+        amplitude = np.zeros(settle_steps + horizon, np.float32)
+        amplitude[settle_steps] = step
+        qs, tips = (np.asarray(x) for x in trajectory(s0, jnp.asarray(amplitude)))
+        q_rest = qs[settle_steps - 1]
         sag = float(np.max(np.abs(q_rest - np.asarray(home))))
-        tip = float(np.linalg.norm(np.asarray(rest.data.site_xpos[plant.site_ids[-1]])
-                                   - np.asarray(s0.data.site_xpos[plant.site_ids[-1]]))) * 1e3
-        q = np.asarray(respond(rest)) - q_rest[None]  # (horizon, m): the move of each joint
+        tip = float(np.linalg.norm(tips[settle_steps - 1] - np.asarray(s0.data.site_xpos[tip_site]))) * 1e3
+        q = qs[settle_steps:] - q_rest[None]  # (horizon, m): the move of each joint
         frac = q / step
         first = float(np.min(frac[0]))
         ok = np.all(np.abs(frac - 1.0) <= 0.05, axis=1)

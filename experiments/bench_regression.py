@@ -103,24 +103,32 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.quick:
         args.batches, args.iterations, args.oracle, args.repeats = [8], [25], 8, 2
-        args.warm_starts = ["gauss_newton"]
+        args.warm_starts, args.angle = ["gauss_newton"], args.angle[:1]
     if min(args.batches) < 1 or args.oracle < 1 or min(args.iterations) < 1:
         ap.error("batch sizes, iterations and --oracle must be >= 1")
+    if min(args.angle) <= 0 or not args.trans > 0:
+        ap.error("--angle values and --trans must be > 0")
 
     n = max(max(args.batches), args.oracle)
-    d64, Q64, w_true = make_problems(0, n, k=args.k)
-    d32, Q32 = d64.astype(np.float32), Q64.astype(np.float32)
     box = (RegressionConfig().w_min, RegressionConfig().w_max)
     m = args.oracle
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), k = {args.k}, float32 PGD vs float64 SLSQP")
+    for angle in args.angle:
+        block(args, n, m, box, angle)
 
+
+def block(args, n: int, m: int, box, angle: float) -> None:
+    """One table block: the problems with rotations up to ``angle`` (rad)."""
+    d64, Q64, w_true = make_problems(0, n, k=args.k, angle=angle, trans=args.trans)
+    d32, Q32 = d64.astype(np.float32), Q64.astype(np.float32)
     t0 = time.perf_counter()
     with jax.enable_x64(True):
         ref = [slsqp(d64[i], Q64[i], 0.5 * w_true[i], box) for i in range(m)]
     slsqp_per_problem = (time.perf_counter() - t0) / m
     ref_v = np.array([r[1] for r in ref])
 
-    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), k = {args.k}, float32 PGD vs float64 SLSQP")
-    print(f"gap = PGD distance - SLSQP distance on {m} problems (distances of order {np.median(ref_v):.3g})")
+    print(f"\nrotations up to {angle:g} rad, translations of scale {args.trans:g} m: gap = PGD distance - SLSQP "
+          f"distance on {m} problems (distances of order {np.median(ref_v):.3g})")
     head = f"{'solver':<28}{'max gap':>10}{'p99 gap':>10}{'<=1e-3':>8}" + "".join(f"{'b=' + str(b):>12}" for b in args.batches)
     print(head)
     print("-" * len(head))
@@ -136,7 +144,6 @@ def main(argv=None):
         for b in args.batches:
             row += f"{time_call(solve, d32[:b], Q32[:b], repeats=args.repeats) * 1e3:>10.2f}ms"
         print(row, flush=True)
-
 
 if __name__ == "__main__":
     main()

@@ -16,14 +16,17 @@ between them is fair:
   deviations, as on a tracker's data sheet; in simulation, the engine's
   tracker model) and whether the plant's servos take time to settle (a real
   robot's do; the simulated dynamic plant's do, the kinematic plant's do
-  not). With a noisy tracker or a settling plant, success is declared when
-  ``confirm`` complete frames in a row each had every point within ``sigma``
-  of its target (``within``), never on one noisy frame; while it confirms, the
-  controller holds (``b = 0``, the last command stays pending, each frame
-  counts against the budget), so the frames show the arm coming to rest; a
-  frame outside ``sigma`` resumes control. With an exact tracker on a
-  kinematic plant one frame is enough (the paper's rule, which costs no
-  step). A missing frame neither counts nor breaks the run of frames.
+  not). With a noisy tracker or a settling plant, a complete frame with
+  every point within ``sigma`` of its target arms a confirmation: the
+  controller then holds (``b = 0``, the last command stays pending, each
+  frame counts against the budget) for the next ``confirm`` complete frames,
+  and success is declared when their *mean* pose has every point within
+  ``sigma`` (the arming frame, chosen for being inside, is left out of the
+  mean); otherwise control resumes. So success is never declared on one
+  noisy frame, and the held frames show the arm coming to rest. With an
+  exact tracker on a kinematic plant one frame is enough (the paper's rule,
+  which costs no step). A missing frame is not gathered and does not break
+  a confirmation.
 
 ``pose_noise(noise)`` turns the specification into the scale of the noise in
 ``dq_dist`` units: for a pose with position noise ``sp`` (m, per axis) and a

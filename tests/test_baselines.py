@@ -25,6 +25,11 @@ SCENARIOS = sorted(p.stem for p in (conf_dir() / "scenario").glob("*.yaml"))
 # Smoke size for the baselines: the default budget, 2 episodes per chunk, so each
 # (controller, plant mode) compiles once and the DLS oracle test reuses it.
 BASE = ["experiment=compare", "episodes=2", "engine.chunk_size=2", "progress=false"]
+# The default suite smokes every scenario whose programs are shared (the kinematic plant with
+# noise, dropouts or joint limits as data; the dynamic plant of gravity and soft_servo); the
+# scenarios that each compile a program of their own (about 30 s apiece on 2 cores) are slow.
+OWN_PROGRAM = ("friction", "link_change", "link_change_mid")
+SHARED = [s for s in SCENARIOS if s not in OWN_PROGRAM]
 
 
 def _pose(rng, n):
@@ -78,9 +83,9 @@ def test_every_scenario_file_is_listed():
     assert sweep["controller"].split(",") == ["kmf", "kmf_paper", "broyden", "dls"]
 
 
-def _smoke(root, controller):
+def _smoke(root, controller, scenarios=SHARED):
     out = {}
-    for sc in SCENARIOS:
+    for sc in scenarios:
         cfg = compose([*BASE, f"controller={controller}", f"scenario={sc}"])
         experiment.run(cfg, root / sc)
         out[sc] = pd.read_parquet(root / sc / "episodes.parquet")
@@ -89,13 +94,13 @@ def _smoke(root, controller):
 
 @pytest.fixture(scope="module")
 def smoke_broyden(tmp_path_factory):
-    """Broyden on every scenario at 2 episodes: ``{scenario: episodes}``."""
+    """Broyden on the SHARED scenarios at 2 episodes: ``{scenario: episodes}``."""
     return _smoke(tmp_path_factory.mktemp("broyden"), "broyden")
 
 
 @pytest.fixture(scope="module")
 def smoke_dls(tmp_path_factory):
-    """DLS on every scenario at 2 episodes: ``{scenario: episodes}``."""
+    """DLS on the SHARED scenarios at 2 episodes: ``{scenario: episodes}``."""
     return _smoke(tmp_path_factory.mktemp("dls"), "dls")
 
 
@@ -104,7 +109,7 @@ def _plan(scenario, controller="dls"):
 
 
 def _check_smoke(smoke, controller):
-    for sc in SCENARIOS:
+    for sc in smoke:
         ep = smoke[sc]
         assert len(ep) == 2 and set(ep["controller"]) == {controller} and set(ep["scenario"]) == {sc}
         assert np.isfinite(ep["final_dist_max"]).all() and (ep["steps"] <= 150).all()
@@ -114,12 +119,20 @@ def _check_smoke(smoke, controller):
 
 @pytest.mark.xdist_group("baselines_broyden")
 def test_broyden_smoke_on_every_scenario(smoke_broyden):
+    assert sorted(smoke_broyden) == SHARED
     _check_smoke(smoke_broyden, "broyden")
 
 
 @pytest.mark.xdist_group("baselines_dls")
 def test_dls_smoke_on_every_scenario(smoke_dls):
+    assert sorted(smoke_dls) == SHARED
     _check_smoke(smoke_dls, "dls")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["broyden", "dls"])
+def test_baseline_smoke_on_the_scenarios_with_their_own_programs(tmp_path, controller):
+    _check_smoke(_smoke(tmp_path, controller, OWN_PROGRAM), controller)
 
 
 @pytest.mark.xdist_group("baselines_dls")

@@ -146,7 +146,7 @@ def test_plant_is_fast_on_cpu(kin):
     for _ in range(10):
         jax.block_until_ready(f(q + 0.01))
     per_call = (time.perf_counter() - t0) / 10
-    assert per_call < 0.25, per_call  # without the flag: seconds per call (DESIGN.md section 6)
+    assert per_call < 0.25, per_call  # without the flag: seconds per call (docs/design.md section 6)
 
 
 def _flags_in_subprocess(env_extra):

@@ -17,7 +17,9 @@ from kmfjax.engine import EngineConfig, episode_devices
 # at a small size on 1 device in one chunk of 10, on 4 devices in chunks of 8 = 2 episodes
 # per device (another batch shape: 2, not 10; the second chunk is padded), and on 1 device
 # in chunks of 1 (run as 2: a batch of one would round differently), per-episode arrays.
-# One compilation for device 0, then four (shape 2, devices 0..3) at once.
+# One compilation for device 0, then four (shape 2, devices 0..3) at once. The controller is
+# Broyden: sharding is the engine's, the same for every controller, and Broyden's program
+# compiles in under half the time of KMF's.
 SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, sys
@@ -25,7 +27,7 @@ SCRIPT = textwrap.dedent(
     from kmfjax.engine import run_episodes
     from kmfjax.experiment import cell_inputs, plan
     assert jax.local_device_count() == 4, jax.devices()
-    cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=25", "progress=false"])
+    cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=25", "progress=false", "controller=broyden"])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
     c = cell_inputs(cfg, p, p.cells[0], key)
