@@ -37,8 +37,7 @@ import jax.numpy as jnp
 
 from .controller import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
-from .termination import (Confirmation, check_confirm, confirm, fill_missing, frames_to_confirm, init_confirmation,
-                          missing, pose_noise)
+from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
 
@@ -152,6 +151,7 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tra
         raise ValueError("the baselines need the actuator mask S (n, m) (the oracle assignment)")
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     probing = isinstance(config, BroydenConfig)
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
     return BaselineState(
         S=jnp.asarray(S, dtype),
         J=jnp.zeros((6 * n, m), dtype),
@@ -163,9 +163,9 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tra
         last_b=jnp.zeros((m,), dtype),
         last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
         has_last=jnp.asarray(False),
-        confirmation=init_confirmation(n, dtype),
-        noise_floor=pose_noise(jnp.asarray(tracker_noise, dtype)).astype(dtype),
-        confirm_frames=frames_to_confirm(config.confirm, pose_noise(jnp.asarray(tracker_noise, dtype)), settles),
+        confirmation=confirmation,
+        noise_floor=noise_floor,
+        confirm_frames=confirm_frames,
         success=jnp.asarray(False),
         reason=i32(REASON_NONE),
         key=key,

@@ -1,4 +1,4 @@
-"""The kinematic-model-free multi-point controller (paper Section 4, DESIGN.md section 3).
+"""The kinematic-model-free multi-point controller (paper Section 4, docs/design.md section 3).
 
 Pure functions on an immutable state: ``init(config, key, n, m, S)`` and
 ``step(config, state, observation, targets) -> (state, b, info)``.
@@ -59,10 +59,9 @@ from .dq import dq_dist, dq_rel, dqlc, sclerp
 from .memory import Memory, init_memory, nearest, nearest_fused, push
 from .regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
                          robust_weights)
-from .termination import (Confirmation, check_confirm, confirm, fill_missing, frames_to_confirm, init_confirmation,
-                          missing, pose_noise)
+from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 
-__all__ = ["KMFConfig", "ControllerState", "init", "step", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
+__all__ = ["KMFConfig", "ControllerState", "init", "step", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
 
 DISCOVERY, EXPLORE, EXPLOIT, DONE, HOLD = 0, 1, 2, 3, 4
 # HOLD: a frame with a control point missing (reported in traces; never a state's phase).
@@ -91,23 +90,39 @@ class KMFConfig:
     """Controller settings (hashable: a static argument of the compiled episode).
 
     ``sigma`` and ``budget`` are the success criterion and the step budget
-    (the paper: 0.03 and 150); the rest are the open choices of DESIGN.md
-    section 3, with defaults chosen by measured sweeps
-    (``experiments/sweep_defaults.py``: continuum9, 3 points at links 3, 6,
-    9, random targets with joints uniform in +-0.6 rad, kinematic plant).
-    Success within 150 steps, one setting changed at a time from the
-    defaults (256 targets unless noted):
+    (the paper: 0.03 and 150); ``confirm`` is the shared termination's
+    number of held frames (``kmfjax.termination``). The rest are the open
+    choices of docs/design.md section 3 and the mechanisms for real trackers
+    and servos of docs/real-conditions.md, with defaults chosen on training
+    targets (``seed=0``; continuum9, 3 points at links 3, 6, 9, random
+    targets with joints uniform in +-0.6 rad, budget 150) and reported on
+    test targets (``seed=1000``) in docs/real-conditions.md.
 
-    - ``k`` (128 targets, tau 0.05): 8 -> 0.69, 10 -> 0.97, 12 -> 0.99,
-      16 -> 0.99 (and slower); the paper's k = 4 cannot span 9 actuators;
-    - ``combine`` (k 12, tau 0.05): fused 0.99-1.00, per_actuator 0.61,
-      mean (Eq. 26, H of ones) 0.13, end_effector 0.02;
-    - ``tau`` (k 12, step 0.08): 0.02 -> 0.992, 0.03 -> 1.000 (median 31
-      steps), 0.1 -> 0.88;
-    - ``step_size`` 0.05 / 0.12 and ``discrepancy`` 0.01 / 0.05 and
-      ``n_explore`` 4 / 12 (k 12, tau 0.05): all 0.96-1.00, with the
-      defaults 0.08, 0.02 and 6 giving the fewest steps among the settings
-      at >= 0.99.
+    The paper's form (``conf/controller/kmf_paper.yaml``): ``k=12``,
+    ``capacity=64``, ``n_explore=6``, ``n_reexplore=None`` (re-explore
+    ``n_explore`` steps after every discrepancy above ``discrepancy``),
+    ``weights="free"``, ``dither=0``, ``surprise="fixed"``,
+    ``trust="fixed"``. Its settings were chosen on the kinematic plant with
+    an exact tracker (``experiments/sweep_defaults.py``, 256 targets): ``k``
+    8 -> 0.69, 10 -> 0.97, 12 -> 0.99 (the paper's k = 4 cannot span 9
+    actuators); ``combine`` fused 0.99-1.00, per_actuator 0.61, mean (Eq. 26)
+    0.13, end_effector 0.02; ``tau`` 0.03 (0.02 -> 0.992, 0.1 -> 0.88);
+    ``step_size`` 0.08, ``discrepancy`` 0.02 (0.05 to 0.12 and 0.01 to 0.05
+    all gave 0.96-1.00, these the fewest steps).
+
+    The defaults (seed 0, 128 targets a scenario, CPU): under tracker noise
+    of 2 mm and 1 degree the paper's form reached 3% (its discrepancy test
+    fired on 99.9% of exploitation steps); ``weights="least_norm"`` (the
+    command regression, ``regression.dqreg_command``) removes the noise
+    amplification of free weights but stalls on a degenerate memory without
+    ``dither``; exploring more steps than there are joints (``n_explore=None``:
+    joints + 3, 12 for nine) was decisive under noise, where 6 steps for 9 joints
+    left the local model unobservable; with the dither keeping the memory rich, re-exploration after a
+    discrepancy (``n_reexplore``) no longer helps and is off; the adaptive
+    ``trust`` region made soft servos stable; ``k=16`` of ``capacity=80``
+    costs no more per step than the paper's form with 10 command iterations
+    (``experiments/bench.py --controllers kmf,kmf_paper``: 0.84x).
+    ``robust="huber"`` is kept as an option (it did not help).
     """
 
     k: int = 16
@@ -115,7 +130,7 @@ class KMFConfig:
     budget: int = 150
     step_size: float = 0.08
     tau: float = 0.03
-    n_explore: int = 12
+    n_explore: int | None = None
     n_reexplore: int | None = 0
     discrepancy: float = 0.02
     capacity: int = 80
@@ -154,8 +169,9 @@ class KMFConfig:
         check_confirm(self.confirm)
         if not self.tau >= 0:
             bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
-        if int(self.n_explore) < 0:
-            bad("n_explore", f"must be >= 0, got {self.n_explore}")
+        if self.n_explore is not None and int(self.n_explore) < 0:
+            bad("n_explore", f"must be >= 0 (or null: the actuators that move a point + {EXPLORE_MARGIN}), "
+                             f"got {self.n_explore}")
         if self.n_reexplore is not None and int(self.n_reexplore) < 0:
             bad("n_reexplore", f"must be >= 0 (or null: n_explore), got {self.n_reexplore}")
         if self.combine not in ("mean", "per_actuator", "end_effector", "fused"):
@@ -237,6 +253,21 @@ class ControllerState:
     key: jax.Array
 
 
+#: ``n_explore=None`` explores this many steps more than there are actuators that move a point.
+EXPLORE_MARGIN = 3
+
+
+def exploration_steps(config: KMFConfig, S: jax.Array, unknown: bool = False) -> jax.Array:
+    """``()`` the exploration steps of a phase: ``config.n_explore``, or with ``None`` the number of
+    actuators that move some control point (the columns of ``S (n, m)`` with an entry) plus
+    ``EXPLORE_MARGIN``, so that the random commands span every joint that matters (nine joints: 12,
+    two enabled joints: 5). ``unknown`` (probe discovery, ``S`` not found yet): all ``m`` actuators."""
+    if config.n_explore is not None:
+        return jnp.asarray(int(config.n_explore))
+    active = S.shape[1] if unknown else jnp.sum(jnp.any(S > 0, axis=0))
+    return jnp.asarray(active + EXPLORE_MARGIN)
+
+
 def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32,
          tracker_noise=(0.0, 0.0), settles=False) -> ControllerState:
     """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``.
@@ -255,6 +286,7 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         S = jnp.zeros((n, m), dtype)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     probe = config.discovery == "probe"
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
     return ControllerState(
         S=S,
         memory=init_memory(config.capacity, n, m, dtype),
@@ -262,7 +294,7 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         steps=i32(0),
         explore_steps=i32(0),
         discovery_steps=i32(0),
-        explore_left=i32(config.n_explore),
+        explore_left=exploration_steps(config, S, probe).astype(jnp.int32),
         probe_index=i32(0),
         last_b=jnp.zeros((m,), dtype),
         last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
@@ -273,10 +305,10 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         pred_gain=jnp.ones((n,), dtype),
         errs=jnp.full((config.surprise_window if config.surprise == "median" else 0,), jnp.nan, dtype),
         errs_head=i32(0),
-        confirmation=init_confirmation(n, dtype),
+        confirmation=confirmation,
         radius=jnp.asarray(config.max_joint_step, dtype),
-        noise_floor=pose_noise(jnp.asarray(tracker_noise, dtype)).astype(dtype),
-        confirm_frames=frames_to_confirm(config.confirm, pose_noise(jnp.asarray(tracker_noise, dtype)), settles),
+        noise_floor=noise_floor,
+        confirm_frames=confirm_frames,
         last_total=jnp.asarray(jnp.inf, dtype),
         success=jnp.asarray(False),
         reason=i32(REASON_NONE),
@@ -413,7 +445,7 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
     judged = state.last_exploit & state.has_last
     threshold = _surprise_threshold(config, state)
     surprised = judged & jnp.any(err > threshold)
-    n_re = config.n_explore if config.n_reexplore is None else config.n_reexplore
+    n_re = exploration_steps(config, state.S) if config.n_reexplore is None else config.n_reexplore
     explore_left = jnp.where(surprised, n_re, state.explore_left)
     errs = state.errs
     if errs.shape[0]:

@@ -14,7 +14,7 @@ Layout of a composed config (``cfg``)::
     seed: int                the run's seed: targets and exploration keys
     sigma: float             success threshold (dq_dist), every controller
     budget: int              step budget, every controller
-    confirm: int             complete frames in a row within sigma before success, every controller
+    confirm: int             held frames whose mean pose must be within sigma for success, every controller
     dofs: [int]              enabled-joint counts, one cell each ([] = plant.n_enabled)
     arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
     robot: RobotSchema       a robot spec (kmfjax.robots.make)

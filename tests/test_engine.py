@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from kmfjax import robots
-from kmfjax.controller import DONE, REASONS, KMFConfig
+from kmfjax.controller import DONE, EXPLORE_MARGIN, REASONS, KMFConfig, exploration_steps
 from kmfjax.engine import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
 from kmfjax.plant import PlantConfig, make_plant
 from kmfjax.results import episodes_frame, steps_frame
@@ -51,6 +51,17 @@ def test_table2_two_dof_succeeds_fast():
     ok = res["success"] & (res["steps"] <= 60)
     assert ok.mean() >= 0.9, res["steps"]
     assert np.all(res["final_dist"][res["success"]] < CFG.sigma)
+    # Two enabled joints: n_explore=None explores 2 + EXPLORE_MARGIN steps, not the nine joints' 12.
+    assert CFG.n_explore is None and np.all(res["explore_steps"] == 2 + EXPLORE_MARGIN), res["explore_steps"]
+
+
+def test_exploration_steps_follow_the_actuators_that_move_a_point():
+    S = jnp.zeros((3, 9)).at[:, 7:].set(1.0).at[0, 6].set(1.0)  # joints 7, 8, 9 move a point
+    assert int(exploration_steps(KMFConfig(), S)) == 3 + EXPLORE_MARGIN
+    assert int(exploration_steps(KMFConfig(), jnp.zeros((3, 9)), unknown=True)) == 9 + EXPLORE_MARGIN
+    assert int(exploration_steps(KMFConfig(n_explore=6), S)) == 6
+    with pytest.raises(ValueError, match="controller.n_explore"):
+        KMFConfig(n_explore=-1)
 
 
 def test_three_point_random_targets_and_engine_properties(three):

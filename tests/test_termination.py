@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kmfjax.dq import dq_dist, dq_from_pose, dq_translation
-from kmfjax.termination import confirm, frames_to_confirm, init_confirmation, pose_noise
+from kmfjax.termination import REST_Z, confirm, frames_to_confirm, init_confirmation, pose_noise, rest_slack
 from kmfjax.tracker import noisy
 
 SIGMA = 0.03
@@ -20,9 +20,9 @@ def _at(offset):
     return dq_from_pose(dq_translation(TARGET) + jnp.asarray([offset, 0.0, 0.0]), TARGET[:, :4])
 
 
-def _run(frames_seq, frames, seen=None):
+def _run(frames_seq, frames, seen=None, slack=jnp.inf):
     """Feed observations one by one; returns the list of (reached, holding)."""
-    c = init_confirmation(2, jnp.float32)
+    c = init_confirmation(2, jnp.float32, slack)
     out = []
     for i, obs in enumerate(frames_seq):
         s = True if seen is None else seen[i]
@@ -59,6 +59,23 @@ def test_held_frames_are_averaged():
     assert np.mean(np.asarray(single) > SIGMA) > 0.3
     out = _run(seq, frames=64)
     assert out[-1] == (True, False) and all(h for _, h in out[:-1])
+
+
+def test_an_arm_swinging_through_the_target_is_not_at_rest():
+    """On a settling plant the mean of the held frames can be inside while the arm swings through the
+    target: with an exact tracker every held frame must be inside; with a noisy one, within
+    REST_Z noise of it. A plant at rest between commands (slack inf) judges the mean alone."""
+    a, b = _at(0.05), _at(-0.05)  # dq_dist 0.025 each: inside
+    swing = [a, _at(0.075), _at(0.0), _at(-0.075)]  # the middle frames: 0.0375 out, 0, 0.0375 out
+    mean_inside = [float(jnp.max(dq_dist(f, TARGET))) for f in swing[1:]]
+    assert max(mean_inside) > SIGMA
+    assert _run(swing, frames=3, slack=rest_slack(0.0, True))[-1] == (False, False)
+    assert _run(swing, frames=3, slack=rest_slack(0.0, False))[-1] == (True, False)
+    # Within the noise allowance of a noisy tracker: 0.0375 < 0.03 + 3 * 0.003 = 0.039.
+    assert _run(swing, frames=3, slack=rest_slack(0.003, True))[-1] == (True, False)
+    assert float(rest_slack(0.003, True)) == pytest.approx(REST_Z * 0.003)
+    # At rest inside: reached.
+    assert _run([a, b, a, b], frames=3, slack=rest_slack(0.0, True))[-1] == (True, False)
 
 
 def test_missing_frames_change_nothing():
