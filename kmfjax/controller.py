@@ -110,19 +110,22 @@ class KMFConfig:
     ``step_size`` 0.08, ``discrepancy`` 0.02 (0.05 to 0.12 and 0.01 to 0.05
     all gave 0.96-1.00, these the fewest steps).
 
-    The defaults (seed 0, 128 targets a scenario, CPU): under tracker noise
-    of 2 mm and 1 degree the paper's form reached 3% (its discrepancy test
-    fired on 99.9% of exploitation steps); ``weights="least_norm"`` (the
-    command regression, ``regression.dqreg_command``) removes the noise
-    amplification of free weights but stalls on a degenerate memory without
-    ``dither``; exploring more steps than there are joints (``n_explore=None``:
-    joints + 3, 12 for nine) was decisive under noise, where 6 steps for 9 joints
-    left the local model unobservable; with the dither keeping the memory rich, re-exploration after a
-    discrepancy (``n_reexplore``) no longer helps and is off; the adaptive
-    ``trust`` region made soft servos stable; ``k=16`` of ``capacity=80``
-    costs no more per step than the paper's form with 10 command iterations
-    (``experiments/bench.py --controllers kmf,kmf_paper``: 0.84x).
-    ``robust="huber"`` is kept as an option (it did not help).
+    The defaults were chosen on seed 0 (64 to 128 targets a scenario, CPU)
+    and each was switched back on its own on the test targets
+    (``experiments/ablation.py``, seed 1000, 200 targets; paired differences
+    in success against the defaults, in points, on nominal / tracker noise
+    2 mm and 1 degree / soft_servo / link_change_mid):
+    ``weights="free"`` 0 / -1 / **-95** (27 episodes ``numerical``) / 0;
+    ``n_explore=6`` (fewer steps than joints: the least-norm model cannot
+    span them) -92.5 / -93.5 / -92 / -93.5; ``trust="fixed"`` 0 / -2 / **-65** / 0;
+    ``k=12, capacity=64`` 0 / -4 / -11 / 0; ``confirm=1`` 0 / **-18.5** /
+    **-38.5** / 0; ``n_reexplore=12`` (re-explore after a surprise) 0 / 0 /
+    **-94.5** / 0, and 12 more steps on the nominal task; ``dither=0`` 0 /
+    -0.5 / +1 / 0 and ``robust="huber"`` 0 / +0.5 / +2 / 0, neither
+    distinguishable from 0 (the dither is kept, Huber is an option). Details
+    and intervals: docs/real-conditions.md. With ``k=16`` of ``capacity=80``
+    and 10 command iterations a step costs no more than the paper's form
+    (``experiments/bench.py --controllers kmf,kmf_paper``).
     """
 
     k: int = 16

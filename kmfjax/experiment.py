@@ -144,7 +144,7 @@ def plan(cfg) -> Plan:
     if int(cfg.budget) < 1:
         _fail("budget", f"(step budget) must be >= 1, got {cfg.budget}")
     if int(cfg.confirm) < 1:
-        _fail("confirm", f"(complete frames within sigma before success) must be >= 1, got {cfg.confirm}")
+        _fail("confirm", f"(held frames averaged before success) must be >= 1, got {cfg.confirm}")
     if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
         _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
     c = _container(cfg.controller)

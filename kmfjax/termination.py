@@ -141,7 +141,7 @@ def pose_noise(noise) -> jax.Array:
 
 
 def frames_to_confirm(confirm: int, noise_floor, settles) -> jax.Array:
-    """Complete frames within ``sigma`` needed for success, ``()`` int32: ``confirm`` with a noisy
+    """Held frames averaged for success, ``()`` int32 (1: the single-frame rule): ``confirm`` with a noisy
     tracker (``noise_floor > 0``) or a plant that takes time to settle (``settles``), else 1."""
     return jnp.where((jnp.asarray(noise_floor) > 0) | jnp.asarray(settles), int(confirm), 1).astype(jnp.int32)
 
@@ -158,4 +158,4 @@ def init_termination(n_points: int, dtype, confirm: int, tracker_noise, settles)
 def check_confirm(confirm) -> None:
     """Raise ``ValueError`` unless ``confirm >= 1``."""
     if int(confirm) < 1:
-        raise ValueError(f"confirm (complete frames within sigma before success) must be >= 1, got {confirm}")
+        raise ValueError(f"confirm (held frames averaged before success) must be >= 1, got {confirm}")
