@@ -55,7 +55,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
-from .dq import dq_dist, dq_rel, dqlc, sclerp
+from .dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
 from .memory import Memory, init_memory, nearest, nearest_fused, push
 from .regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
                          robust_weights)
@@ -144,6 +144,7 @@ class KMFConfig:
     probe_threshold: float = 1e-4
     regression: RegressionConfig = RegressionConfig()
     weights: Literal["free", "least_norm"] = "least_norm"
+    interpolation: Literal["screw", "decoupled"] = "screw"
     max_joint_step: float = 0.1
     lift_ridge: float = 1e-3
     dither: float = 0.01
@@ -183,6 +184,8 @@ class KMFConfig:
             bad("discovery", f"must be 'probe' or 'oracle', got {self.discovery!r}")
         if not self.probe > 0:
             bad("probe", f"must be > 0, got {self.probe}")
+        if self.interpolation not in ("screw", "decoupled"):
+            bad("interpolation", f"must be 'screw' or 'decoupled', got {self.interpolation!r}")
         if self.weights not in ("free", "least_norm"):
             bad("weights", f"must be 'free' or 'least_norm', got {self.weights!r}")
         if self.weights == "least_norm" and self.combine != "fused":
@@ -333,7 +336,10 @@ def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets:
     mem = state.memory
     dist = dq_dist(obs, targets)
     t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
-    inter = sclerp(obs, targets, t)
+    # The intermediate target: along the screw (kmfjax's sclerp), or DQ Robotics' decoupled reading
+    # of the paper's ScLERP (rotation slerped, position on the straight line).
+    interpolate = sclerp_decoupled if config.interpolation == "decoupled" else sclerp
+    inter = interpolate(obs, targets, t)
     desired = dq_rel(obs, inter)  # (n, 8)
     reg = config.regression
     S = state.S

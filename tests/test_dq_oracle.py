@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import pytransform3d.rotations as pr
 import pytransform3d.transformations as pt
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 import kmfjax.dq as kd
 from dqref import random_pose, random_quat, same_up_to_sign
@@ -144,6 +144,21 @@ def test_sclerp_vs_pytransform3d(rng, t):
     want = np.stack([pt.dual_quaternion_sclerp(a, b, t) for a, b in zip(p, q_short)])
     ok, err = same_up_to_sign(got, want, 1e-9)
     assert ok, err
+
+
+@pytest.mark.parametrize("t", [0.0, 0.2, 0.5, 0.9, 1.0])
+def test_sclerp_decoupled_vs_scipy_slerp_and_a_straight_line(rng, t):
+    """DQ Robotics' reading of the paper's ScLERP: SciPy's Slerp for the rotation, the position on
+    the straight line between the end points."""
+    p, q = random_pose(rng, N), random_pose(rng, N)
+    pos, quat = (np.asarray(a) for a in kd.dq_to_pose(kd.sclerp_decoupled(p, q, t)))
+    (tp, rp), (tq, rq) = (tuple(np.asarray(a) for a in kd.dq_to_pose(x)) for x in (p, q))
+    for i in range(N):
+        ends = Rotation.from_quat(np.stack([rp[i], rq[i]]), scalar_first=True)
+        want = Slerp([0.0, 1.0], ends)(t).as_quat(scalar_first=True)
+        ok, err = same_up_to_sign(quat[i:i + 1], want[None], 1e-9)
+        assert ok, (i, err)
+    np.testing.assert_allclose(pos, (1 - t) * tp + t * tq, atol=ATOL)
 
 
 @pytest.mark.parametrize("t", [-1.5, 0.0, 0.3, 1.0, 2.5])

@@ -62,6 +62,7 @@ KERNELS = {
     "dq_exp": (kd.dq_exp, lambda r: (r.normal(size=(N, 8)),), 1e-4),
     "dq_pow": (kd.dq_pow, lambda r: (random_pose(r, N), r.uniform(-2, 2, N)), 1e-4),
     "sclerp": (kd.sclerp, lambda r: (random_pose(r, N), random_pose(r, N), r.uniform(0, 1, N)), 1e-4),
+    "sclerp_decoupled": (kd.sclerp_decoupled, lambda r: (random_pose(r, N), random_pose(r, N), r.uniform(0, 1, N)), 1e-4),
     "dq_rel": (kd.dq_rel, lambda r: (random_pose(r, N), random_pose(r, N)), 1e-5),
     "dq_dist": (kd.dq_dist, lambda r: (random_pose(r, N), random_pose(r, N)), 1e-5),
     "dq_dist_sq": (kd.dq_dist_sq, lambda r: (random_pose(r, N), random_pose(r, N)), 1e-5),
@@ -185,6 +186,23 @@ def test_powers(rng, dtype, tol):
     assert ok, err
     r = random_quat(rng, 32).astype(dtype)
     ok, err = same_up_to_sign(kd.qpow(r, 2.0), kd.qmul(r, r), 20 * tol)
+    assert ok, err
+
+
+def test_decoupled_interpolation_agrees_with_the_screw_where_it_should(rng, dtype, tol):
+    """The same rotation as sclerp, the same end points, the same poses for pure translations; the
+    position on the straight line between the end points."""
+    p, q = random_pose(rng, 32).astype(dtype), random_pose(rng, 32).astype(dtype)
+    for t in (0.0, 0.35, 1.0):
+        dec, screw = kd.sclerp_decoupled(p, q, t), kd.sclerp(p, q, t)
+        ok, err = same_up_to_sign(dec[:, :4], screw[:, :4], 50 * tol)
+        assert ok, (t, err)
+        line = (1 - t) * np.asarray(kd.dq_translation(p)) + t * np.asarray(kd.dq_translation(q))
+        np.testing.assert_allclose(np.asarray(kd.dq_translation(dec)), line, atol=50 * tol)
+    ok, err = same_up_to_sign(kd.sclerp_decoupled(p, q, 1.0), q, 50 * tol)
+    assert ok, err
+    shifted = kd.dq_from_pose(kd.dq_translation(p) + jnp.asarray(rng.normal(size=(32, 3)), dtype), p[:, :4])
+    ok, err = same_up_to_sign(kd.sclerp_decoupled(p, shifted, 0.6), kd.sclerp(p, shifted, 0.6), 50 * tol)
     assert ok, err
 
 

@@ -124,7 +124,8 @@ def test_probe_discovery_finds_the_true_assignment():
     "kwargs, key",
     [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "controller.sigma"), ({"budget": 0}, "controller.budget"),
      ({"k": 80, "capacity": 64}, "must not exceed controller.capacity"), ({"tau": -0.1}, "controller.tau"),
-     ({"combine": "median"}, "controller.combine"), ({"discovery": "guess"}, "controller.discovery")],
+     ({"combine": "median"}, "controller.combine"), ({"discovery": "guess"}, "controller.discovery"),
+     ({"interpolation": "linear"}, "controller.interpolation")],
 )
 def test_bad_controller_config(kwargs, key):
     with pytest.raises(ValueError, match=key):

@@ -21,7 +21,7 @@ from ._dual import (
 from ._metric import dq_canonical, dq_dist, dq_dist_sq, dq_rel, dqlc
 from ._quat import qcanonical, qconj, qexp, qlog, qmul, qnorm, qnormalize, qpow
 from ._rotation import euler_zyx_to_quat, quat_from_matrix, quat_to_euler_zyx, quat_to_matrix
-from ._screw import dq_exp, dq_log, dq_pow, sclerp
+from ._screw import dq_exp, dq_log, dq_pow, sclerp, sclerp_decoupled
 
 __all__ = [
     "qmul",
@@ -51,6 +51,7 @@ __all__ = [
     "dq_exp",
     "dq_pow",
     "sclerp",
+    "sclerp_decoupled",
     "dq_rel",
     "dq_dist",
     "dq_dist_sq",

@@ -16,8 +16,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._dual import _split, dq_conj, dq_mul
-from ._quat import qexp, qlog
+from ._dual import _split, dq_conj, dq_from_pose, dq_mul, dq_translation
+from ._quat import qconj, qexp, qlog, qmul, qpow
 from ._safe import as_float
 
 
@@ -62,3 +62,24 @@ def sclerp(p: jnp.ndarray, q: jnp.ndarray, t) -> jnp.ndarray:
     diff = dq_mul(dq_conj(p), q)
     diff = jnp.where(diff[..., :1] < 0, -diff, diff)
     return dq_mul(p, dq_pow(diff, t))
+
+
+def sclerp_decoupled(p: jnp.ndarray, q: jnp.ndarray, t) -> jnp.ndarray:
+    """Decoupled interpolation: the rotation slerps, the position moves on a straight line.
+
+    ``p, q: (..., 8)`` unit DQs, ``t: (...)``. Rotation ``r_p (r_p* r_q)^t`` (the shorter arc:
+    ``r_p* r_q`` flipped to a non-negative scalar part), position ``(1 - t) t_p + t t_q``. This is
+    what DQ Robotics' ``x^t = exp(t log x)`` with its decoupled log (``0.5 theta n + eps 0.5 t``)
+    gives for the paper's "ScLERP" (docs/design.md section 2): it agrees with ``sclerp`` on the
+    rotation, at ``t = 0`` and ``t = 1``, and for pure rotations about the origin or pure
+    translations; for a large rotation with a far translation the screw's position swings along a
+    helix while this one keeps the straight line.
+    """
+    t = jnp.asarray(t)
+    rp, rq = p[..., :4], q[..., :4]
+    rel = qmul(qconj(rp), rq)
+    rel = jnp.where(rel[..., :1] < 0, -rel, rel)
+    r = qmul(rp, qpow(rel, t))
+    tt = t[..., None]
+    pos = (1.0 - tt) * dq_translation(p) + tt * dq_translation(q)
+    return dq_from_pose(pos, r)
