@@ -34,7 +34,33 @@ def test_panda7_matches_published_zero_pose_and_modified_dh(rng):
     np.testing.assert_allclose(xmat[0], T[:3, :3], atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["continuum9", "planar2", "arm3", "panda7", "snake"])
+def test_continuous_joints_are_never_clipped(rng):
+    """``range: null``: a continuous joint (unlimited range, plant never clips), same kinematics."""
+    import jax.numpy as jnp
+
+    from kmfjax.plant import PlantConfig, actuate, joint_positions, make_plant, reset
+
+    free = robots.make("continuum9_continuous", sites=["link9_end"])
+    limited = robots.make("continuum9", sites=["link9_end"])
+    assert np.all(np.isinf(free.joint_range)) and np.all(np.isfinite(limited.joint_range))
+    q = rng.uniform(-np.pi, np.pi, 9)
+    for a, b in zip(free.site_poses(q), limited.site_poses(q)):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    # Beyond pi: the limited arm stops at its limit, the continuous one goes on (and 2 pi is a full turn).
+    outs = {}
+    for name, robot in (("free", free), ("limited", limited)):
+        plant = make_plant(robot, PlantConfig())
+        state = reset(plant, jnp.zeros(9))
+        for _ in range(4):
+            state = actuate(plant, state, jnp.full(9, 1.0))
+        outs[name] = np.asarray(joint_positions(plant, state))
+    np.testing.assert_allclose(outs["free"], 4.0, atol=1e-6)
+    np.testing.assert_allclose(outs["limited"], np.pi, atol=1e-6)
+    with pytest.raises(ValueError, match="only a revolute joint may be continuous"):
+        robots.make({"name": "p", "dh": [{"a": 0.1}, {"type": "prismatic", "range": None}]})
+
+
+@pytest.mark.parametrize("name", ["continuum9", "continuum9_continuous", "planar2", "arm3", "panda7", "snake", "arm12"])
 def test_builtin_robots_build(name):
     robot = robots.make(name)
     assert robot.model.nu == robot.n_joints >= 2

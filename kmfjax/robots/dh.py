@@ -2,7 +2,10 @@
 
 A DH row is a mapping with keys ``d``, ``theta`` (offset), ``a``, ``alpha``,
 ``type`` (``revolute`` or ``prismatic``) and ``range`` ``[min, max]`` (radians
-or metres). Angles may be numbers or strings such as ``"pi/2"``, ``"-pi/2"``,
+or metres; default ``[-pi, pi]`` for a revolute joint), or ``range: null`` for a continuous
+revolute joint (no limit: the plant never clips it, as in the paper's simulation, which lists
+joint limits as future work; docs/far-targets.md shows what a ``[-pi, pi]`` limit does to Table 4's
+task 3). Angles may be numbers or strings such as ``"pi/2"``, ``"-pi/2"``,
 ``"0.5*pi"``, ``"90deg"``. Two conventions:
 
 - ``standard`` (default, the paper's Table 1):
@@ -64,7 +67,11 @@ class DHRow:
     a: float = 0.0
     alpha: float = 0.0
     type: str = "revolute"
-    range: tuple[float, float] = (-math.pi, math.pi)
+    range: tuple[float, float] = (-math.pi, math.pi)  # (-inf, inf): a continuous joint
+
+    @property
+    def continuous(self) -> bool:
+        return not (math.isfinite(self.range[0]) and math.isfinite(self.range[1]))
 
 
 _ROW_KEYS = {"d", "theta", "a", "alpha", "type", "range"}
@@ -88,6 +95,11 @@ def parse_row(row, index: int) -> DHRow:
         v = row.get(key, 0.0)
         vals[key] = parse_angle(v, f"{where}.{key}") if key in ("theta", "alpha") else _number(v, f"{where}.{key}")
     rng = row.get("range", (-math.pi, math.pi) if jtype == "revolute" else (-0.1, 0.1))
+    if rng is None or (isinstance(rng, Sequence) and not isinstance(rng, str) and len(rng) == 2
+                       and all(isinstance(x, float) and math.isinf(x) for x in rng) and rng[0] < rng[1]):
+        if jtype != "revolute":
+            raise ValueError(f"{where}.range: only a revolute joint may be continuous (range: null)")
+        return DHRow(type=jtype, range=(-math.inf, math.inf), **vals)
     if not isinstance(rng, Sequence) or isinstance(rng, str) or len(rng) != 2:
         raise ValueError(f"{where}.range: expected [min, max], got {rng!r}")
     lo, hi = (parse_angle(x, f"{where}.range") for x in rng)
@@ -225,7 +237,7 @@ def mjcf_from_dh(
         lines.append(f'{pad}<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">')
         lo, hi = row.range
         jt = "hinge" if row.type == "revolute" else "slide"
-        lim = f' range="{lo:.12g} {hi:.12g}" limited="{str(limited).lower()}"'
+        lim = ' limited="false"' if row.continuous else f' range="{lo:.12g} {hi:.12g}" limited="{str(limited).lower()}"'
         lines.append(f'{pad}  <joint name="joint{i}" type="{jt}" axis="0 0 1"{lim}/>')
         # The rest of this link's transform, in its (joint-moved) body frame.
         if convention == "standard":
@@ -257,7 +269,8 @@ def mjcf_from_dh(
     for i, row in enumerate(rows, start=1):
         if actuator == "position":
             lo, hi = row.range
-            lines.append(f'    <position name="act{i}" joint="joint{i}" kp="{kp:g}" ctrlrange="{lo:.12g} {hi:.12g}"/>')
+            ctrl = ' ctrllimited="false"' if row.continuous else f' ctrlrange="{lo:.12g} {hi:.12g}"'
+            lines.append(f'    <position name="act{i}" joint="joint{i}" kp="{kp:g}"{ctrl}/>')
         else:
             lines.append(f'    <motor name="act{i}" joint="joint{i}" gear="1"/>')
     lines.append("  </actuator>")
