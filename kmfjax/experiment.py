@@ -51,7 +51,7 @@ from . import robots
 from .baselines import BroydenConfig, DLSConfig
 from .controller import KMFConfig
 from .engine import EngineConfig, episode_devices, oracle_assignment, run_episodes
-from .paper import cell_stats, format_table, paper_table
+from .paper import cell_stats, format_table, paper_table, points_table
 from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
@@ -461,6 +461,12 @@ def run(cfg, out_dir) -> dict:
         summary["paper_comparison"] = json.loads(table.to_json(orient="records"))
         log.info("%s beside the paper (steps: median over episodes, failures at the budget):\n%s", cfg.paper,
                  format_table(table))
+        if cfg.paper == "table4":
+            pts = points_table(ep)
+            summary["points_comparison"] = json.loads(pts.to_json(orient="records"))
+            if len(pts):
+                log.info("more control points against fewer, seed by seed (diff: median of the paired step "
+                         "differences, bootstrap 95%% interval; p: Wilcoxon signed-rank):\n%s", format_table(pts))
     atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
     store.finish()
     log.info("%s", _paragraph(summary))

@@ -17,10 +17,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .stats import wilson_interval
+from .stats import paired_comparison, wilson_interval
 
 __all__ = ["TABLE2", "TABLE4", "ROBUSTNESS", "table2_table", "table4_table", "robustness_table", "paper_table",
-           "format_table", "cell_stats"]
+           "points_table", "format_table", "cell_stats"]
 
 #: Table 2: steps to reach the target with the last n joints enabled (one control point).
 TABLE2 = {2: 21, 3: 40, 4: 42, 5: 35, 6: 41, 7: 76, 8: 127, 9: 150}
@@ -81,6 +81,34 @@ def table4_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["task", "points"]).reset_index(drop=True)
 
 
+def points_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The paper's multi-point claim, paired: per task, each pair of point counts (fewer, more).
+
+    Episode ``i`` of every arrangement is the same task with the same controller key (seed ``i``),
+    so the steps (failures counted at the budget) are compared seed by seed
+    (``kmfjax.stats.paired_comparison``): ``diff`` is the median of ``steps(more) - steps(fewer)``
+    (negative: more points are faster) with its bootstrap 95% interval, ``faster`` / ``slower`` the
+    seeds where more points took fewer / more steps, and ``p`` the two-sided Wilcoxon signed-rank
+    p-value. A task with one arrangement, or a pair without common seeds, gives no row.
+    """
+    rows = []
+    for task, g in episodes.groupby("task", sort=True):
+        counts = sorted(int(c) for c in g["n_points"].unique())
+        steps = {c: g[g["n_points"] == c].assign(s=lambda d: np.where(d["success"], d["steps"], d["budget"]))
+                 .set_index("episode")["s"] for c in counts}
+        for i, lo in enumerate(counts):
+            for hi in counts[i + 1:]:
+                both = pd.concat([steps[hi], steps[lo]], axis=1, join="inner").dropna()
+                if len(both) < 2:
+                    continue
+                r = paired_comparison(both.iloc[:, 0].to_numpy(), both.iloc[:, 1].to_numpy())
+                rows.append({"task": _task_number(task), "points": f"{hi} vs {lo}", "seeds": r["n"],
+                             "steps (fewer)": r["median_b"], "steps (more)": r["median_a"], "diff": r["median_diff"],
+                             "CI95": f"[{r['ci_low']:.1f}, {r['ci_high']:.1f}]", "faster": r["wins"],
+                             "slower": r["losses"], "p": r["p_value"]})
+    return pd.DataFrame(rows)
+
+
 def robustness_table(episodes: pd.DataFrame) -> pd.DataFrame:
     ps, pn = ROBUSTNESS
     plo, phi = wilson_interval(ps, pn)
@@ -114,4 +142,7 @@ def format_table(df: pd.DataFrame) -> str:
             return f"{v:.3f}" if abs(v) < 1 else f"{v:.1f}"
         return str(v)
 
-    return df.to_string(index=False, formatters={c: fmt for c in df.columns})
+    def fmt_p(v):
+        return "-" if np.isnan(v) else f"{v:.2g}"
+
+    return df.to_string(index=False, formatters={c: fmt_p if c == "p" else fmt for c in df.columns})

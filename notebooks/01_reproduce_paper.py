@@ -33,7 +33,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
-from kmfjax.paper import format_table, paper_table
+from kmfjax.paper import format_table, paper_table, points_table
 
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
 runs = {
@@ -80,6 +80,32 @@ for ax, (task, g) in zip(axes, t4.groupby("task")):
     ax.set_xticks([1, 2, 3])
 axes[0].set_ylabel("steps")
 axes[0].legend()
+plt.show()
+
+# %% [markdown]
+# ### The multi-point claim, seed by seed
+#
+# The paper: more control points converge faster in every task. Episode `i` of every arrangement
+# is the same task with the same controller key, so the arrangements are compared seed by seed:
+# `diff` is the median of the paired step differences (more points minus fewer; failures at the
+# budget) with a bootstrap 95% interval, `p` the Wilcoxon signed-rank test
+# (`kmfjax.paper.points_table`). The boxes show the paired differences.
+
+# %%
+pts = points_table(episodes["table4"])
+print(format_table(pts))
+
+# %%
+e4 = episodes["table4"].assign(s=lambda d: np.where(d["success"], d["steps"], d["budget"]))
+fig, axes = plt.subplots(1, 3, figsize=(10, 3.2), sharey=True)
+for ax, (task, g) in zip(axes, e4.groupby("task")):
+    by = {n: h.set_index("episode")["s"] for n, h in g.groupby("n_points")}
+    pairs = [(hi, lo) for lo in sorted(by) for hi in sorted(by) if hi > lo]
+    ax.boxplot([(by[hi] - by[lo]).dropna() for hi, lo in pairs])
+    ax.set_xticks(range(1, len(pairs) + 1), [f"{hi} vs {lo}" for hi, lo in pairs])
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.set_title(task)
+axes[0].set_ylabel("paired step difference (more - fewer points)")
 plt.show()
 
 # %% [markdown]
