@@ -69,7 +69,7 @@ def paper_runs(runs_root):
     from kmfjax.cli import compose
 
     out = {}
-    for name in ("table2", "table4", "robustness", "smoke", "compare", "noise_sweep"):
+    for name in ("table2", "table4", "robustness", "smoke", "compare", "noise_sweep", "far"):
         cfg = compose([f"experiment={name}", *SMALL])
         out[name] = (cfg, experiment.run(cfg, runs_root / name))
     return out
@@ -109,7 +109,7 @@ _GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
 # smoke fixture ~3 min, the experiment runs ~4 min, the engine tests ~1 min each; the
 # sharding subprocess, the launcher sweeps, the kill-and-resume run, the reference and the benchmark
 # 1-3 min each).
-_FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_notebooks", "test_launchers", "test_resume",
+_FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_far_targets", "test_notebooks", "test_launchers", "test_resume",
           "test_reference", "test_bench", "test_engine", "test_regression", "test_plant")
 
 

@@ -26,7 +26,7 @@ EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml"))
 
 
 def test_every_experiment_file_is_exercised():
-    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare", "noise_sweep"}
+    assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare", "noise_sweep", "far"}
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
@@ -43,7 +43,8 @@ def test_experiment_tables_and_summary_agree(name, paper_runs, runs_root):
     assert [f"target_q{j}" for j in range(m)] == [c for c in ep.columns if c.startswith("target_q")]
     assert ep["success"].dtype == bool and ep["steps"].dtype.kind == "i"
     assert set(ep["failure_reason"].astype(str)) <= {"none", "budget", "numerical", "tracker", "unsettled"}
-    assert (ep["experiment"] == name).all() and (ep["robot"] == "continuum9").all()
+    robot = "continuum9_continuous" if name == "table4" else "continuum9"  # Table 4: the paper's unlimited joints
+    assert (ep["experiment"] == name).all() and (ep["robot"] == robot).all()
     # Successes are within sigma at the end and took at most the budget.
     ok = ep["success"]
     assert (ep.loc[ok, "final_dist_max"] < cfg.sigma).all()
@@ -98,6 +99,13 @@ def test_experiment_cells(paper_runs):
     # Paper comparisons: one row per DOF, per (task, points), and paper + ours.
     assert len(paper_runs["table2"][1]["paper_comparison"]) == 8
     assert len(paper_runs["table4"][1]["paper_comparison"]) == 9
+    # The multi-point claim, paired by seed: per task, 2 vs 1, 3 vs 1 and 3 vs 2 points.
+    pts = paper_runs["table4"][1]["points_comparison"]
+    assert [(r["task"], r["points"]) for r in pts] == [(t, p) for t in (1, 2, 3) for p in ("2 vs 1", "3 vs 1", "3 vs 2")]
+    assert all(r["seeds"] == 2 and 0.0 <= r["p"] <= 1.0 for r in pts)
+    assert "points_comparison" not in paper_runs["robustness"][1]
+    far = compose(["experiment=far"])
+    assert (far.budget, far.task.q_range, far.task.min_dist, far.episodes) == (300, 0.9, 0.7, 1000)
     rows = paper_runs["robustness"][1]["paper_comparison"]
     assert rows[0]["source"] == "paper" and rows[0]["success"] == pytest.approx(0.82)
     assert "paper_comparison" not in paper_runs["smoke"][1]
