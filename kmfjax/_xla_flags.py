@@ -51,12 +51,9 @@ def _flag_name(flag: str) -> str:
 
 
 def _backends_started() -> bool:
-    try:
-        from jax._src import xla_bridge
+    from ._compat import jax_backends_started
 
-        return bool(xla_bridge.backends_are_initialized())
-    except Exception:  # pragma: no cover - private API moved
-        return False
+    return jax_backends_started()
 
 
 def configure(version: tuple[int, int] | None = None) -> list[str]:

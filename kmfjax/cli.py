@@ -87,13 +87,13 @@ def _pin_gpus(hc) -> None:
         per_job = gpu_slots.gpus_per_job()
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    from jax._src import xla_bridge
+    from ._compat import jax_backends_started
 
     before = os.environ.get("CUDA_VISIBLE_DEVICES")
     mine = gpu_slots.pin(per_job)
     if mine is None:
         return
-    if xla_bridge.backends_are_initialized() and before != os.environ.get("CUDA_VISIBLE_DEVICES"):
+    if jax_backends_started() and before != os.environ.get("CUDA_VISIBLE_DEVICES"):
         log.warning("JAX started before the job could pin its GPUs; it sees CUDA_VISIBLE_DEVICES=%s", before)
     log.info("job %s: GPU(s) %s of this machine (CUDA_VISIBLE_DEVICES)", hc.job.get("num"), ",".join(mine))
 

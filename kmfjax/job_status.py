@@ -103,7 +103,7 @@ def _run_dirs(folders: list[Path]) -> list[Path]:
 
 def _grid(sweep_dir: Path) -> list[list[str]] | None:
     """The job overrides of a basic-sweeper sweep, in job order (``None`` if they cannot be rebuilt)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from ._compat import split_sweep_arguments
 
     try:
         cfg = _yaml(sweep_dir / "multirun.yaml") or {}
@@ -112,8 +112,7 @@ def _grid(sweep_dir: Path) -> list[list[str]] | None:
             return None
         params = [f"{k}={v}" for k, v in (hydra["sweeper"].get("params") or {}).items()]
         args = params + [str(x) for x in hydra.get("overrides", {}).get("task", [])]
-        batches = BasicSweeper.split_arguments(_parser().parse_overrides(args), None)
-        return [list(job) for batch in batches for job in batch]
+        return split_sweep_arguments(_parser().parse_overrides(args))
     except Exception:  # a sweep syntax this reader does not know (e.g. glob over a group): no grid
         return None
 

@@ -356,7 +356,7 @@ def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConf
     return jnp.where(better, w, best_w)
 
 
-def _prepare(Q, mask, w0, dtype_source):
+def _prepare(Q, mask, w0):
     Q = as_float(Q)
     k = Q.shape[-2]
     dtype = Q.dtype
@@ -384,7 +384,7 @@ def dqreg(d, Q, config: RegressionConfig = RegressionConfig(), mask=None, w0=Non
       ``(w, dist)``: ``w (k,)`` in ``[w_min, w_max]`` (0 where masked) and the
       achieved ``dq_dist(d, dqlc(Q, w))``. Batch with ``jax.vmap``.
     """
-    Q, mask, w0 = _prepare(Q, mask, w0, d)
+    Q, mask, w0 = _prepare(Q, mask, w0)
     d = jnp.asarray(d, dtype=Q.dtype)
     if d.shape != (8,) or Q.ndim != 2 or Q.shape[-1] != 8:
         raise ValueError(f"dqreg takes d (8,) and Q (k, 8); got {d.shape} and {Q.shape} (use jax.vmap to batch)")
@@ -419,7 +419,7 @@ def dqreg_fused(D, Qs, config: RegressionConfig = RegressionConfig(), point_mask
     if Qs.ndim != 3 or Qs.shape[-1] != 8:
         raise ValueError(f"dqreg_fused takes Qs (n, k, 8), got {Qs.shape}")
     n = Qs.shape[0]
-    _, mask, w0 = _prepare(Qs[0], mask, w0, D)
+    _, mask, w0 = _prepare(Qs[0], mask, w0)
     D = jnp.asarray(D, dtype=Qs.dtype)
     if D.shape != (n, 8):
         raise ValueError(f"dqreg_fused takes D ({n}, 8) for Qs {Qs.shape}, got {D.shape}")
@@ -543,7 +543,7 @@ def dqreg_command(D, Qs, A, config: RegressionConfig = RegressionConfig(), bound
     D = jnp.asarray(D, Qs.dtype)
     if D.shape != (n, 8):
         raise ValueError(f"dqreg_command takes D ({n}, 8) for Qs {Qs.shape}, got {D.shape}")
-    _, mask, _ = _prepare(Qs[0], mask, None, D)
+    _, mask, _ = _prepare(Qs[0], mask, None)
     pm = jnp.ones((n,), Qs.dtype) if point_mask is None else jnp.asarray(point_mask).astype(Qs.dtype)
     am = jnp.ones((m,), Qs.dtype) if act_mask is None else jnp.asarray(act_mask).astype(Qs.dtype)
     W = command_lift(A, mask, ridge, neighbour_weights) * am[None, :]  # (k, m)

@@ -4,7 +4,7 @@
 that is not declared here or a value of the wrong type fails when Hydra
 composes the config, with Hydra's own message. Values that have the right
 type but are wrong for the controller, the robot or the plant (``k < 1``,
-``sigma <= 0``, an unknown control-point site, ...) fail in ``validate``
+``sigma <= 0``, an unknown control-point site, ...) fail in ``kmfjax.experiment.plan``
 before any compilation, with a ``ConfigError`` that names the key.
 
 Layout of a composed config (``cfg``)::

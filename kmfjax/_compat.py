@@ -1,0 +1,29 @@
+"""The private APIs of JAX and Hydra that kmfjax uses, in one place (tests/test_compat.py).
+
+- ``jax_backends_started()``: whether JAX has started its backends (a process that must set
+  ``XLA_FLAGS`` or ``CUDA_VISIBLE_DEVICES`` has to know it is still in time);
+  ``jax._src.xla_bridge.backends_are_initialized``. ``False`` where that API has moved.
+- ``split_sweep_arguments(overrides)``: the jobs of a basic-sweeper sweep, as Hydra builds them;
+  ``hydra._internal.core_plugins.basic_sweeper.BasicSweeper.split_arguments``.
+"""
+
+from __future__ import annotations
+
+__all__ = ["jax_backends_started", "split_sweep_arguments"]
+
+
+def jax_backends_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except Exception:  # pragma: no cover - the private API moved
+        return False
+
+
+def split_sweep_arguments(overrides) -> list[list[str]]:
+    """Parsed Hydra overrides (``OverridesParser.parse_overrides``) -> the override list of each job."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
+    batches = BasicSweeper.split_arguments(overrides, None)
+    return [list(job) for batch in batches for job in batch]
