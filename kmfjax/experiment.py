@@ -56,7 +56,7 @@ from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
 from .run_store import Chunk, RunStore, atomic_write
-from .schema import PAPER_RESULTS, ConfigError
+from .schema import PAPER_RESULTS, ConfigError, ControllerSchema
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
 __all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_compilation_cache", "EPISODE_COLUMNS",
@@ -152,6 +152,16 @@ def plan(cfg) -> Plan:
     c.pop("label", None)
     if name not in CONTROLLERS:
         _fail("controller.name", f"unknown controller {name!r}; available: {list(CONTROLLERS)}")
+    # One schema serves every controller (kmfjax.schema): a key another controller owns, set to
+    # other than its default, would be dropped in silence (controller=broyden controller.k=8,12 would
+    # run two identical jobs), so it fails here. (A key set to its default cannot be told apart.)
+    own = {f.name for f in dataclasses.fields(KMFConfig if name == "kmf" else
+                                              BroydenConfig if name == "broyden" else DLSConfig)}
+    defaults = _container(OmegaConf.structured(ControllerSchema))
+    for k in sorted(c):
+        if k not in own and c[k] != defaults.get(k, c[k]):
+            _fail(f"controller.{k}", f"is not a setting of controller {name!r} (set to {c[k]!r}); its settings: "
+                                     f"{sorted(own - {'sigma', 'budget', 'confirm', 'regression'})}")
     if name == "kmf":
         for k in _BASELINE_KEYS:
             c.pop(k)

@@ -174,6 +174,9 @@ BAD = [
     (["task.kind=magic"], "task.kind"),
     (["controller.name=nope"], "controller.name"),
     (["controller.tau=-1"], "controller.tau"),
+    (["controller=broyden", "controller.k=8"], "controller.k"),  # a KMF key on a baseline: not dropped in silence
+    (["controller=dls", "controller.trust=fixed"], "controller.trust"),
+    (["controller.damping=0.5"], "controller.damping"),  # a baseline key on KMF
     (["plant.mode=warp"], "plant.mode"),
     (["regression.optimizer=lbfgs"], "regression.optimizer"),
     (["paper=table9"], "paper"),
