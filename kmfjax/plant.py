@@ -109,7 +109,7 @@ class Plant:
     joint_range: jax.Array
     enabled: jax.Array
     mode: str = dataclasses.field(metadata=dict(static=True), default="kinematic")
-    substeps: int = dataclasses.field(metadata=dict(static=True), default=5)
+    substeps: int = dataclasses.field(metadata=dict(static=True), default=PlantConfig.substeps)
 
     @property
     def n_points(self) -> int:

@@ -34,7 +34,9 @@ import typing
 from dataclasses import field
 from typing import Any, Dict, List, Optional
 
+from .baselines import BroydenConfig
 from .controller import KMFConfig
+from .engine import EngineConfig
 from .plant import PlantConfig
 from .regression import RegressionConfig
 
@@ -120,7 +122,7 @@ PlantSchema = _schema_of(PlantConfig, "PlantSchema")
 #: ``step_size`` and ``max_joint_step`` are shared.
 ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "confirm", "regression"),
                               extra=[("name", str, field(default="kmf")), ("label", Optional[str], field(default=None)),
-                                     ("damping", float, field(default=0.02))])
+                                     ("damping", float, field(default=BroydenConfig.damping))])
 #: ``kmfjax.regression.RegressionConfig``.
 RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
 
@@ -136,24 +138,16 @@ class TaskSchema:
     candidates: int = 16
 
 
-@dataclasses.dataclass
-class EngineSchema:
-    """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; the tracker's
+#: ``kmfjax.engine.EngineConfig`` (less ``change_step`` and ``reset_memory``, which come from the
+#: scenario) plus ``compilation_cache``.
+EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "reset_memory"),
+                          extra=[("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla"))])
+EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; the tracker's
     noise and marker dropouts (``kmfjax.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
     ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
     ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles."""
-
-    chunk_size: int = 256
-    trace: bool = False
-    noise_pos: float = 0.0
-    noise_rot: float = 0.0
-    dropout_rate: float = 0.0
-    dropout_burst: int = 1
-    devices: int = 1
-    dtype: str = "float32"
-    compilation_cache: Optional[str] = "~/.cache/kmfjax/xla"
 
 
 @dataclasses.dataclass
