@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from . import experiment, gpu_slots, schema
 from .job_status import ERROR_FILE
 from .robots.registry import conf_dir
-from .run_store import atomic_write
+from .run_store import atomic_write, is_complete
 from .schema import ConfigError
 
 log = logging.getLogger("kmfjax")
@@ -60,18 +60,18 @@ def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
 def ensure_run(run_dir, overrides=(), multirun: bool = False) -> Path:
     """Run ``kmfjax <overrides>`` into ``run_dir`` unless a finished run is already there.
 
-    A run is finished when ``summary.json`` exists (a multirun when every job
-    directory under ``run_dir`` has one). Runs in a subprocess with this
+    A run is finished when it is complete (``kmfjax.run_store.is_complete``: ``summary.json`` and
+    ``episodes.parquet``; a multirun when every job directory under ``run_dir`` is). Runs in a subprocess with this
     Python, so a notebook kernel stays small. Returns ``Path(run_dir)``.
     """
     run_dir = Path(run_dir)
     if multirun:
         jobs = [p.parent for p in run_dir.glob("*/.hydra")]
-        if jobs and all((j / "summary.json").is_file() for j in jobs):
+        if jobs and all(is_complete(j) for j in jobs):
             return run_dir
         where = f"hydra.sweep.dir={run_dir}"
     else:
-        if (run_dir / "summary.json").is_file():
+        if is_complete(run_dir):
             return run_dir
         where = f"hydra.run.dir={run_dir}"
     cmd = [sys.executable, "-m", "kmfjax.cli", *(["-m"] if multirun else []), *overrides, where]

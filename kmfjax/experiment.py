@@ -55,7 +55,7 @@ from .paper import cell_stats, format_table, paper_table, points_table
 from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
-from .run_store import Chunk, RunStore, atomic_write
+from .run_store import Chunk, RunStore, atomic_write, is_complete
 from .schema import PAPER_RESULTS, ConfigError, ControllerSchema
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
@@ -427,7 +427,7 @@ def run(cfg, out_dir) -> dict:
     except ValueError as e:
         raise ConfigError(f"hydra.run.dir: {e}") from None
     if store.complete:
-        if (out / "summary.json").is_file() and (out / "episodes.parquet").is_file():
+        if is_complete(out):
             log.info("%s: already complete in %s (manifest.json); nothing to run", cfg.experiment, out)
             return json.loads((out / "summary.json").read_text())
         store.forget()

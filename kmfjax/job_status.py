@@ -27,6 +27,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .run_store import is_complete
+
 __all__ = ["jobs", "run_overrides", "parse_overrides", "expand", "STATUSES", "ERROR_FILE"]
 
 #: How a job can end (the ``status`` column of :func:`jobs`).
@@ -130,7 +132,7 @@ def _status(run_dir: Path) -> dict:
                        episodes_total=m["cells"] * m["episodes"] if "cells" in m and "episodes" in m else None)
         except (ValueError, KeyError, TypeError):
             pass
-    if (run_dir / "summary.json").is_file() and (run_dir / "episodes.parquet").is_file():
+    if is_complete(run_dir):
         row["status"] = "complete"
         if row["chunks_total"] is not None:
             row.update(chunks_done=row["chunks_total"], episodes_done=row["episodes_total"])

@@ -19,6 +19,10 @@ refused with the keys that differ. At the end the chunks are combined into
 ``episodes.parquet`` and ``steps.parquet`` (streamed, one chunk in memory at a
 time), ``summary.json`` is written, the manifest is marked ``complete`` and
 ``chunks/`` is removed.
+
+A run is **complete** (``is_complete``) when ``summary.json`` and ``episodes.parquet`` are both
+there: they are written last, each atomically. The experiment, ``kmfjax.ensure_run`` and
+``kmfjax-jobs`` all ask ``is_complete``.
 """
 
 from __future__ import annotations
@@ -32,11 +36,21 @@ from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "IGNORED_KEYS"]
+__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "is_complete", "IGNORED_KEYS", "SUMMARY",
+           "EPISODES"]
 
 FORMAT = 1
 # Keys that cannot change any episode's result (device count: tests/test_sharding.py).
 IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache")
+
+
+SUMMARY, EPISODES = "summary.json", "episodes.parquet"
+
+
+def is_complete(run_dir) -> bool:
+    """Whether ``run_dir`` holds a finished run (``summary.json`` and ``episodes.parquet``)."""
+    run_dir = Path(run_dir)
+    return (run_dir / SUMMARY).is_file() and (run_dir / EPISODES).is_file()
 
 
 def atomic_write(path: Path, write) -> None:

@@ -14,7 +14,7 @@ import pytest
 
 from kmfjax import experiment
 from kmfjax.cli import compose
-from kmfjax.run_store import Chunk, RunStore
+from kmfjax.run_store import Chunk, RunStore, is_complete
 from kmfjax.schema import ConfigError
 
 # 30 chunks of 2 (budget and tracing as the smoke runs, so the episode program is compiled once).
@@ -135,3 +135,12 @@ def test_store_records_a_chunk_only_after_its_files(tmp_path):
     with pytest.raises(ValueError, match="chunked by 2, not 3"):
         RunStore(tmp_path, {"a": 1}, n_cells=1, episodes=5, chunk_size=3)
     assert Chunk(3, 40, 42).name == "c0003_e000000040"
+
+
+def test_complete_means_summary_and_episodes(tmp_path, uninterrupted):
+    """One definition of a finished run (run_store.is_complete), used by the run, ensure_run and jobs."""
+    assert is_complete(uninterrupted[0])
+    (tmp_path / "summary.json").write_text("{}")
+    assert not is_complete(tmp_path)  # the episodes table is missing
+    (tmp_path / "episodes.parquet").write_bytes(b"")
+    assert is_complete(tmp_path) and not is_complete(tmp_path / "nothing")
