@@ -35,7 +35,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from .controller import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from .episode import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
 from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 

@@ -56,34 +56,14 @@ import jax
 import jax.numpy as jnp
 
 from .dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
+from .episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
+                      REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED, REASONS, check_episode_settings)
 from .memory import Memory, init_memory, nearest, nearest_fused, push
 from .regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
                          robust_weights)
 from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 
 __all__ = ["KMFConfig", "ControllerState", "init", "step", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
-
-DISCOVERY, EXPLORE, EXPLOIT, DONE, HOLD = 0, 1, 2, 3, 4
-# HOLD: a frame with a control point missing (reported in traces; never a state's phase).
-PHASES = ("discovery", "exploration", "exploitation", "done", "hold")
-# Failure reasons (0 = none), the last two set by the engine:
-# "tracker": the controller stopped on "reached" by its (noisy) observations, but the true
-# distance exceeded sigma at that frame; "unsettled": it was truly within sigma when the
-# controller stopped, but not once the servos had settled (a dynamic plant still moving).
-REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED = 0, 1, 2, 3, 4
-REASONS = ("none", "budget", "numerical", "tracker", "unsettled")
-
-
-def check_episode_settings(cfg) -> None:
-    """Raise ``ValueError`` naming the key unless ``cfg.sigma > 0``, ``cfg.budget >= 1`` and ``cfg.step_size > 0``
-    (the settings every controller shares)."""
-    if not cfg.sigma > 0:
-        raise ValueError(f"controller.sigma must be > 0, got {cfg.sigma}")
-    if int(cfg.budget) < 1:
-        raise ValueError(f"controller.budget must be >= 1, got {cfg.budget}")
-    if not cfg.step_size > 0:
-        raise ValueError(f"controller.step_size must be > 0, got {cfg.step_size}")
-
 
 @dataclasses.dataclass(frozen=True)
 class KMFConfig:

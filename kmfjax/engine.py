@@ -33,6 +33,7 @@ import numpy as np
 from . import controller as ctl
 from . import baselines
 from .dq import dq_dist
+from .episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .targets import Task
@@ -193,14 +194,14 @@ def episode_fn(config, trace: bool, change: bool = False):
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
             b = jnp.where(fault, jnp.zeros_like(b), b)
             true_dist = dq_dist(true_obs.astype(task.targets.dtype), task.targets)
-            at_stop = jnp.where((cs_new.phase == ctl.DONE) & (cs.phase != ctl.DONE), true_dist, at_stop)
-            moving = ((cs_new.phase != ctl.DONE) | settling) & ~fault
+            at_stop = jnp.where((cs_new.phase == DONE) & (cs.phase != DONE), true_dist, at_stop)
+            moving = ((cs_new.phase != DONE) | settling) & ~fault
             ps_next = actuate(pl, ps, b)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
             if trace:
                 out = {**{k: v for k, v in info.items() if k != "done"},
-                       "phase": jnp.where(fault, ctl.DONE, info["phase"]).astype(jnp.int32),
+                       "phase": jnp.where(fault, DONE, info["phase"]).astype(jnp.int32),
                        "q": joint_positions(pl, ps), "b": b, "lost": lost,
                        "true_dist": true_dist}
             return (ps, cs_new, left, fault, at_stop), out
@@ -214,13 +215,13 @@ def episode_fn(config, trace: bool, change: bool = False):
         # as it is at the end.
         final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
         truly = jnp.all(final < config.sigma)
-        reason = jnp.where(cs.phase == ctl.DONE, cs.reason, ctl.REASON_BUDGET)
+        reason = jnp.where(cs.phase == DONE, cs.reason, REASON_BUDGET)
         # Stopped on "reached": wrong already at the stop (the tracker misled it), or only after the
         # servos settled.
         truly_at_stop = jnp.all(at_stop < config.sigma)
-        reason = jnp.where(cs.success & ~truly, jnp.where(truly_at_stop, ctl.REASON_UNSETTLED, ctl.REASON_TRACKER),
+        reason = jnp.where(cs.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
                            reason)
-        reason = jnp.where(fault, ctl.REASON_NUMERICAL, reason)
+        reason = jnp.where(fault, REASON_NUMERICAL, reason)
         res = {
             "success": cs.success & truly & ~fault,
             "steps": cs.steps,
@@ -342,7 +343,7 @@ def run_episodes(
 
     Returns:
       ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
-      ``reason (B,)`` (index into ``controller.REASONS``), ``final_dist (B, n)``,
+      ``reason (B,)`` (index into ``episode.REASONS``), ``final_dist (B, n)``,
       ``final_q (B, m)`` (joint positions at the end, for plots only),
       ``S (B, n, m)``, ``wall_s (B,)`` (the chunk's wall time shared out), and
       with tracing ``trace`` arrays ``(B, T, ...)``.

@@ -30,7 +30,7 @@ class Memory:
       valid: ``(C,)`` bool, which slots hold an observation.
       head: ``()`` int32, the slot written next.
       stamp: ``(C,)`` int32, the controller's step count when the observation was stored.
-      source: ``(C,)`` int32, the phase of the command that caused it (``controller.PHASES``).
+      source: ``(C,)`` int32, the phase of the command that caused it (``episode.PHASES``).
     """
 
     pose: jax.Array

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .controller import PHASES, REASONS
+from .episode import PHASES, REASONS
 from .job_status import expand
 from .job_status import jobs as _jobs
 from .job_status import run_overrides
@@ -21,7 +21,7 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     """One row per episode from ``run_episodes`` output.
 
     Columns: ``episode``, ``success``, ``steps``, ``explore_steps``,
-    ``discovery_steps``, ``failure_reason`` (``controller.REASONS``: none, budget, numerical,
+    ``discovery_steps``, ``failure_reason`` (``episode.REASONS``: none, budget, numerical,
     tracker, unsettled),
     ``final_dist_<i>`` per control point, ``final_dist_max``, ``final_q<j>`` (joint
     positions at the end, for plots), ``wall_s``, plus
@@ -64,7 +64,7 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     """Long table of traces: one row per (episode, step, point).
 
     Columns: ``episode``, ``step``, ``point``, ``distance`` (as the controller observed it, before
-    the step's command), ``phase`` (``controller.PHASES``, ``hold`` on a frame where the controller
+    the step's command), ``phase`` (``episode.PHASES``, ``hold`` on a frame where the controller
     held), the joint positions ``q0..q{m-1}`` at the end of the step (for plots) and, where the
     trace has them: ``true_distance`` (without tracker noise), ``lost`` (the tracker lost the
     point), KMF's diagnostics ``surprise`` and ``threshold`` (the discrepancy test of the last
