@@ -55,7 +55,7 @@ from .paper import cell_stats, format_table, paper_table, points_table
 from .plant import PlantConfig, make_plant
 from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
-from .run_store import Chunk, RunStore, atomic_write, is_complete
+from .run_store import Chunk, RunLocked, RunStore, atomic_write, is_complete, run_lock
 from .schema import PAPER_RESULTS, ConfigError, ControllerSchema
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
@@ -414,11 +414,22 @@ def run(cfg, out_dir) -> dict:
     happens before anything is compiled or written. Episodes are computed and
     stored chunk by chunk (``engine.chunk_size``, see ``kmfjax.run_store``):
     run the same config into the same ``out_dir`` again after a crash and only
-    the missing chunks are computed; a finished run is not run again.
+    the missing chunks are computed; a finished run is not run again. While it writes, the run
+    holds ``out_dir/run.lock`` (``kmfjax.run_store.run_lock``): a second process started on the same
+    ``out_dir`` is refused with a ``ConfigError`` naming the holder.
     """
     p = plan(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(out):
+            return _run(cfg, p, out)
+    except RunLocked as e:
+        raise ConfigError(f"hydra.run.dir: {e}") from None
+
+
+def _run(cfg, p: Plan, out: Path) -> dict:
+    """``run``'s body, with the run directory's lock held."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
     E = int(cfg.episodes)
     size = min(int(p.engine.chunk_size), E)  # the compiled chunk (run_episodes' own rule)

@@ -20,6 +20,10 @@ refused with the keys that differ. At the end the chunks are combined into
 time), ``summary.json`` is written, the manifest is marked ``complete`` and
 ``chunks/`` is removed.
 
+While a process writes a run it holds ``run.lock`` (``run_lock``: its host and pid), so a second
+process started on the same directory is refused instead of writing the same chunks; a lock
+left by a process that has gone (same host, pid no longer alive) is taken over.
+
 A run is **complete** (``is_complete``) when ``summary.json`` and ``episodes.parquet`` are both
 there: they are written last, each atomically. The experiment, ``kmfjax.ensure_run`` and
 ``kmfjax-jobs`` all ask ``is_complete``.
@@ -27,24 +31,76 @@ there: they are written last, each atomically. The experiment, ``kmfjax.ensure_r
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import shutil
+import socket
 from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "is_complete", "IGNORED_KEYS", "SUMMARY",
-           "EPISODES"]
+__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "is_complete", "run_lock", "RunLocked",
+           "IGNORED_KEYS", "SUMMARY", "EPISODES", "LOCK"]
 
 FORMAT = 1
 # Keys that cannot change any episode's result (device count: tests/test_sharding.py).
 IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache")
 
 
-SUMMARY, EPISODES = "summary.json", "episodes.parquet"
+SUMMARY, EPISODES, LOCK = "summary.json", "episodes.parquet", "run.lock"
+
+
+class RunLocked(RuntimeError):
+    """Another process holds the run directory's ``run.lock``."""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def run_lock(run_dir):
+    """Hold ``run_dir/run.lock`` for the body (re-entrant within one process).
+
+    Raises ``RunLocked`` naming the holder when another live process on this host holds it, or
+    when a process on another host does (its liveness cannot be checked: delete the file if no
+    run is going on there). A lock of a process that has gone is taken over.
+    """
+    path = Path(run_dir) / LOCK
+    me = {"host": socket.gethostname(), "pid": os.getpid()}
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                holder = json.loads(path.read_text())
+            except (OSError, ValueError):
+                holder = {}
+            if holder == me:  # this process already holds it
+                yield
+                return
+            if holder.get("host") == me["host"] and isinstance(holder.get("pid"), int) and not _alive(holder["pid"]):
+                path.unlink(missing_ok=True)  # left by a process that is gone
+                continue
+            raise RunLocked(f"{run_dir} is being written by process {holder.get('pid')} on "
+                            f"{holder.get('host')!r} ({path}); wait for it, or delete {LOCK} if no run is going on")
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(me))
+        try:
+            yield
+        finally:
+            path.unlink(missing_ok=True)
+        return
+    raise RunLocked(f"{path}: could not take the lock")
 
 
 def is_complete(run_dir) -> bool:

@@ -144,3 +144,28 @@ def test_complete_means_summary_and_episodes(tmp_path, uninterrupted):
     assert not is_complete(tmp_path)  # the episodes table is missing
     (tmp_path / "episodes.parquet").write_bytes(b"")
     assert is_complete(tmp_path) and not is_complete(tmp_path / "nothing")
+
+
+def test_a_second_process_on_the_same_run_directory_is_refused(tmp_path, uninterrupted):
+    """run.lock: a live holder refuses the run (nothing written); a dead one's lock is taken over."""
+    import socket
+
+    d = uninterrupted[0]
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (d / "run.lock").write_text(json.dumps({"host": socket.gethostname(), "pid": holder.pid}))
+        with pytest.raises(ConfigError, match=rf"being written by process {holder.pid}"):
+            experiment.run(compose(OVERRIDES), d)
+        assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file() and p.name != "run.lock"} == before
+    finally:
+        holder.kill()
+        holder.wait()
+    # The holder is gone: its lock is taken over, the (complete) run answers, the lock is released.
+    summary = experiment.run(compose(OVERRIDES), d)
+    assert summary["episodes"] > 0 and not (d / "run.lock").exists()
+    other = {"host": "another-host", "pid": 1}
+    (d / "run.lock").write_text(json.dumps(other))
+    with pytest.raises(ConfigError, match="another-host"):
+        experiment.run(compose(OVERRIDES), d)
+    (d / "run.lock").unlink()
