@@ -65,7 +65,7 @@ __all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_comp
 log = logging.getLogger("kmfjax")
 
 CONTROLLERS = ("kmf", "broyden", "dls")
-_BASELINE_KEYS = ("damping",)
+_CONTROLLER_CONFIGS = {"kmf": KMFConfig, "broyden": BroydenConfig, "dls": DLSConfig}
 EPISODE_COLUMNS = (
     "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
@@ -155,26 +155,21 @@ def plan(cfg) -> Plan:
     # One schema serves every controller (kmfjax.schema): a key another controller owns, set to
     # other than its default, would be dropped in silence (controller=broyden controller.k=8,12 would
     # run two identical jobs), so it fails here. (A key set to its default cannot be told apart.)
-    own = {f.name for f in dataclasses.fields(KMFConfig if name == "kmf" else
-                                              BroydenConfig if name == "broyden" else DLSConfig)}
+    cls = _CONTROLLER_CONFIGS[name]
+    own = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget", "confirm", "regression"}
     defaults = _container(OmegaConf.structured(ControllerSchema))
     for k in sorted(c):
         if k not in own and c[k] != defaults.get(k, c[k]):
             _fail(f"controller.{k}", f"is not a setting of controller {name!r} (set to {c[k]!r}); its settings: "
-                                     f"{sorted(own - {'sigma', 'budget', 'confirm', 'regression'})}")
+                                     f"{sorted(own)}")
+    settings = {k: c[k] for k in own}
+    extra = {}
     if name == "kmf":
-        for k in _BASELINE_KEYS:
-            c.pop(k)
-        if c.get("h_weights") is not None:
-            c["h_weights"] = tuple(float(x) for x in c["h_weights"])
-        reg = _wrap("regression", RegressionConfig, **_container(cfg.regression))
-        kmf = _wrap("controller", KMFConfig, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
-                    regression=reg, **c)
-    else:
-        cls = BroydenConfig if name == "broyden" else DLSConfig
-        keys = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget", "confirm"}
-        kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
-                    **{k: c[k] for k in keys})
+        if settings.get("h_weights") is not None:
+            settings["h_weights"] = tuple(float(x) for x in settings["h_weights"])
+        extra["regression"] = _wrap("regression", RegressionConfig, **_container(cfg.regression))
+    kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
+                **extra, **settings)
     sc = cfg.scenario
     if int(sc.change_step) < 0:
         _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")

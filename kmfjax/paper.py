@@ -20,7 +20,7 @@ import pandas as pd
 from .stats import paired_comparison, wilson_interval
 
 __all__ = ["TABLE2", "TABLE4", "ROBUSTNESS", "table2_table", "table4_table", "robustness_table", "paper_table",
-           "points_table", "format_table", "cell_stats"]
+           "points_table", "format_table", "cell_stats", "censored_steps"]
 
 #: Table 2: steps to reach the target with the last n joints enabled (one control point).
 TABLE2 = {2: 21, 3: 40, 4: 42, 5: 35, 6: 41, 7: 76, 8: 127, 9: 150}
@@ -34,13 +34,17 @@ TABLE4 = {
 ROBUSTNESS = (82, 100)
 
 
+def censored_steps(df: pd.DataFrame) -> np.ndarray:
+    """Steps per episode with failures counted at the budget (what the medians here are of)."""
+    return np.where(df["success"], df["steps"], df["budget"])
+
+
 def cell_stats(df: pd.DataFrame) -> dict:
     """Success rate, Wilson 95% interval and step quantiles of one group of episodes."""
     n = len(df)
     s = int(df["success"].sum())
     lo, hi = wilson_interval(s, n)
-    censored = np.where(df["success"], df["steps"], df["budget"])
-    q25, med, q75 = np.quantile(censored, [0.25, 0.5, 0.75])
+    q25, med, q75 = np.quantile(censored_steps(df), [0.25, 0.5, 0.75])
     ok = df.loc[df["success"], "steps"]
     return {
         "episodes": n,
@@ -94,8 +98,7 @@ def points_table(episodes: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for task, g in episodes.groupby("task", sort=True):
         counts = sorted(int(c) for c in g["n_points"].unique())
-        steps = {c: g[g["n_points"] == c].assign(s=lambda d: np.where(d["success"], d["steps"], d["budget"]))
-                 .set_index("episode")["s"] for c in counts}
+        steps = {c: g[g["n_points"] == c].assign(s=censored_steps).set_index("episode")["s"] for c in counts}
         for i, lo in enumerate(counts):
             for hi in counts[i + 1:]:
                 both = pd.concat([steps[hi], steps[lo]], axis=1, join="inner").dropna()

@@ -33,7 +33,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
-from kmfjax.paper import format_table, paper_table, points_table
+from kmfjax.paper import censored_steps, format_table, paper_table, points_table
 
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
 runs = {
@@ -96,7 +96,7 @@ pts = points_table(episodes["table4"])
 print(format_table(pts))
 
 # %%
-e4 = episodes["table4"].assign(s=lambda d: np.where(d["success"], d["steps"], d["budget"]))
+e4 = episodes["table4"].assign(s=censored_steps)
 fig, axes = plt.subplots(1, 3, figsize=(10, 3.2), sharey=True)
 for ax, (task, g) in zip(axes, e4.groupby("task")):
     by = {n: h.set_index("episode")["s"] for n, h in g.groupby("n_points")}

@@ -95,16 +95,15 @@ def parse_row(row, index: int) -> DHRow:
         v = row.get(key, 0.0)
         vals[key] = parse_angle(v, f"{where}.{key}") if key in ("theta", "alpha") else _number(v, f"{where}.{key}")
     rng = row.get("range", (-math.pi, math.pi) if jtype == "revolute" else (-0.1, 0.1))
-    if rng is None or (isinstance(rng, Sequence) and not isinstance(rng, str) and len(rng) == 2
-                       and all(isinstance(x, float) and math.isinf(x) for x in rng) and rng[0] < rng[1]):
-        if jtype != "revolute":
-            raise ValueError(f"{where}.range: only a revolute joint may be continuous (range: null)")
-        return DHRow(type=jtype, range=(-math.inf, math.inf), **vals)
+    if rng is None:  # a continuous joint
+        rng = (-math.inf, math.inf)
     if not isinstance(rng, Sequence) or isinstance(rng, str) or len(rng) != 2:
         raise ValueError(f"{where}.range: expected [min, max], got {rng!r}")
     lo, hi = (parse_angle(x, f"{where}.range") for x in rng)
     if not lo <= hi:
         raise ValueError(f"{where}.range: min must be <= max, got [{lo}, {hi}]")
+    if (lo, hi) == (-math.inf, math.inf) and jtype != "revolute":
+        raise ValueError(f"{where}.range: only a revolute joint may be continuous (range: null)")
     return DHRow(type=jtype, range=(lo, hi), **vals)
 
 
