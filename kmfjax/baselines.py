@@ -37,9 +37,11 @@ import jax.numpy as jnp
 
 from .episode import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from .dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
+from .registry import Controller, register
 from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 
-__all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "twist", "model_jacobian"]
+__all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyden_step", "dls_step", "broyden", "dls",
+           "twist", "model_jacobian"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,38 +180,44 @@ def _dls_step(J, e, damping, max_step):
     return jnp.clip(b, -max_step, max_step)
 
 
-def step(config, state: BaselineState, observation, targets, joints=None, model=None):
-    """One step: ``(state, b (m,), info)``; ``joints`` and ``model`` are used by DLS only.
+def _broyden_learn(config: BroydenConfig, state: BaselineState, obs):
+    """Broyden's estimate after the last command, and the probe plan: ``(J, probing, b_probe, probe_index)``.
+
+    The first ``m`` steps probe one active actuator each (an inactive one is skipped without a step); a
+    probe's response sets its column of ``J``, every later command updates ``J`` by the secant rule.
+    """
+    m = state.S.shape[1]
+    dtype = state.S.dtype
+    J = state.J
+    y = twist(state.last_pose, obs).reshape(-1)
+    s = state.last_b
+    was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
+    j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
+    J_probe = J.at[:, j_last].set(y / config.probe)
+    ss = jnp.dot(s, s)
+    J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
+    J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
+    j = jnp.clip(state.probe_index, 0, m - 1)
+    probing = state.probe_index < m
+    active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
+    b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
+    return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
+
+
+def _step(config, state: BaselineState, observation, targets, learn, jacobian):
+    """The step both baselines share: ``learn(state, obs) -> (J, probing, b_probe, probe_index)`` (the
+    state's own estimate and probe plan) and ``jacobian(J) -> (6 n, m)``, the Jacobian the damped
+    least-squares command uses. Returns ``(state, b (m,), info)``.
 
     A frame with a control point missing (NaN) is a hold, as for KMF (``kmfjax.termination``).
     """
-    n, m = state.S.shape
     dtype = state.S.dtype
     seen = ~jnp.any(missing(observation.astype(dtype)))
     obs = fill_missing(observation.astype(dtype), state.last_pose)
     targets = targets.astype(dtype)
     finished = state.phase == DONE
     active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
-    broyden = isinstance(config, BroydenConfig)
-
-    # Learn from the last command (Broyden).
-    J = state.J
-    if broyden:
-        y = twist(state.last_pose, obs).reshape(-1)
-        s = state.last_b
-        was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
-        j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
-        J_probe = J.at[:, j_last].set(y / config.probe)
-        ss = jnp.dot(s, s)
-        J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
-        J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
-
-    # Probes first (Broyden): one per active actuator, inactive ones skipped without a step.
-    probing = jnp.asarray(False)
-    probe_index = state.probe_index
-    if broyden:
-        j = jnp.clip(probe_index, 0, m - 1)
-        probing = probe_index < m
+    J, probing, b_probe, probe_index = learn(state, obs)
 
     dist = dq_dist(obs, targets)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
@@ -217,22 +225,11 @@ def step(config, state: BaselineState, observation, targets, joints=None, model=
     numerical = ~jnp.all(jnp.isfinite(J))
     out_of_budget = state.steps >= config.budget
 
-    if broyden:
-        b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
-        probe_index = probe_index + probing.astype(jnp.int32)
-
     t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
     inter = sclerp(obs, targets, t)
     e = twist(obs, inter).reshape(-1)
-    if broyden:
-        Jm = J
-    else:
-        Jm = model_jacobian(model, joints.astype(dtype)).astype(dtype) * model.enabled.astype(dtype)[None, :]
-    b_move = _dls_step(Jm, e, config.damping, config.max_joint_step) * active
-    if broyden:
-        b = jnp.where(probing, b_probe, b_move)
-    else:
-        b = b_move
+    b_move = _dls_step(jacobian(J), e, config.damping, config.max_joint_step) * active
+    b = jnp.where(probing, b_probe, b_move)
     numerical = numerical | ~jnp.all(jnp.isfinite(b))
     stop = (reached & ~probing) | out_of_budget | numerical
     b = jnp.where(stop, jnp.zeros_like(b), b)
@@ -274,3 +271,55 @@ def step(config, state: BaselineState, observation, targets, joints=None, model=
     b = jnp.where(finished, jnp.zeros_like(b), b)
     shown = jnp.where(pause & ~finished & ~out_of_budget, HOLD, new.phase).astype(jnp.int32)
     return new, b, {"phase": shown, "dist": dist, "done": new.phase == DONE}
+
+
+def _no_learning(state: BaselineState, obs):
+    """DLS learns nothing and never probes."""
+    return state.J, jnp.asarray(False), jnp.zeros_like(state.last_b), state.probe_index
+
+
+def broyden_step(config: BroydenConfig, state: BaselineState, observation, targets):
+    """One Broyden step (poses only): ``(state, b (m,), info)``."""
+    return _step(config, state, observation, targets, lambda st, obs: _broyden_learn(config, st, obs), lambda J: J)
+
+
+def dls_step(config: DLSConfig, state: BaselineState, observation, targets, joints, model):
+    """One DLS step with ``model``'s true Jacobian at ``joints (m,)``: ``(state, b (m,), info)``."""
+    dtype = state.S.dtype
+
+    def jacobian(J):
+        return model_jacobian(model, joints.astype(dtype)).astype(dtype) * model.enabled.astype(dtype)[None, :]
+
+    return _step(config, state, observation, targets, _no_learning, jacobian)
+
+
+def step(config, state: BaselineState, observation, targets, joints=None, model=None):
+    """One step of either baseline: ``(state, b (m,), info)``; ``joints`` and ``model`` are used by DLS only."""
+    if isinstance(config, DLSConfig):
+        return dls_step(config, state, observation, targets, joints, model)
+    return broyden_step(config, state, observation, targets)
+
+
+def broyden(config: BroydenConfig) -> Controller:
+    """Broyden's method as a ``kmfjax.registry.Controller`` (registered as ``"broyden"``): poses only, up to
+    ``m`` probe steps beyond the budget (skipped inactive actuators)."""
+    return Controller(
+        init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
+                                                       settles=settles),
+        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets),
+        extra_steps=lambda m: int(m), needs_S=True, needs_model=False)
+
+
+def dls(config: DLSConfig) -> Controller:
+    """The model-based oracle as a ``kmfjax.registry.Controller`` (registered as ``"dls"``): it is given the
+    joint positions and its model (``needs_model``)."""
+    return Controller(
+        init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
+                                                       settles=settles),
+        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints,
+                                                               aux.model),
+        needs_S=True, needs_model=True)
+
+
+register("broyden", BroydenConfig, broyden)
+register("dls", DLSConfig, dls)

@@ -59,11 +59,12 @@ from .dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
 from .episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
                       REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED, REASONS, check_episode_settings)
 from .memory import Memory, init_memory, nearest, nearest_fused, push
+from .registry import Controller, register
 from .regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
                          robust_weights)
 from .termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
 
-__all__ = ["KMFConfig", "ControllerState", "init", "step", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
+__all__ = ["KMFConfig", "ControllerState", "init", "step", "controller", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
 
 @dataclasses.dataclass(frozen=True)
 class KMFConfig:
@@ -543,3 +544,35 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
             "neighbour_age": jnp.where(live & exploit_now & ~stop & memory.valid[nb], state.steps - memory.stamp[nb], -1),
             "neighbour_source": jnp.where(live & exploit_now & ~stop & memory.valid[nb], memory.source[nb], -1)}
     return new, b, info
+
+
+def controller(config: KMFConfig) -> Controller:
+    """The KMF controller as a ``kmfjax.registry.Controller`` (registered as ``"kmf"``).
+
+    It sees the poses only (``needs_model`` is false); with ``discovery="probe"`` it takes ``2 m``
+    discovery steps beyond the budget and ignores ``S``; at a mid-episode change with a reset it empties
+    its memory; it reports ``memory_size``, the observations in its memory at the end.
+    """
+    oracle = config.discovery == "oracle"
+
+    def init_fn(key, n, m, S, tracker_noise, settles):
+        return init(config, key, n, m, S if oracle else None, dtype=S.dtype, tracker_noise=tracker_noise,
+                    settles=settles)
+
+    def step_fn(state, observation, targets, aux):
+        return step(config, state, observation, targets)
+
+    def on_change(state, reset):
+        n, m = state.S.shape
+        fresh = init_memory(config.capacity, n, m, state.memory.disp.dtype)
+        return dataclasses.replace(state, memory=jax.tree_util.tree_map(lambda a, b: jnp.where(reset, b, a),
+                                                                         state.memory, fresh))
+
+    def report(state):
+        return {"memory_size": jnp.sum(state.memory.valid.astype(jnp.int32))}
+
+    return Controller(init=init_fn, step=step_fn, extra_steps=(lambda m: 0 if oracle else 2 * int(m)),
+                      needs_S=oracle, needs_model=False, on_change=on_change, report=report)
+
+
+register("kmf", KMFConfig, controller, groups=("regression",))

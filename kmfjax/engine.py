@@ -30,12 +30,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import controller as ctl
-from . import baselines
 from .dq import dq_dist
 from .episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from .memory import init_memory
 from .plant import Plant, actuate, joint_positions, observe, reset
+from .registry import Aux, build, spec_of
 from .targets import Task
 from .tracker import check_tracker, dropouts, noisy
 
@@ -101,66 +99,34 @@ def oracle_assignment(robot, plant: Plant) -> np.ndarray:
     return S * np.asarray(plant.enabled)[None, :]
 
 
-def _is_kmf(config) -> bool:
-    return isinstance(config, ctl.KMFConfig)
-
-
 def n_iterations(config, m: int) -> int:
-    """Scan length: the budget, discovery probes (2 per actuator for KMF, up to 1 for Broyden's
-    skipped inactive actuators) and a final judgement."""
-    extra = 0
-    if _is_kmf(config) and config.discovery == "probe":
-        extra = 2 * m
-    elif isinstance(config, baselines.BroydenConfig):
-        extra = m
-    return int(config.budget) + extra + 1
-
-
-def _controller(config):
-    """``(init(key, n, m, S, noise, settles), step(state, obs, targets, joints, model))`` for a controller
-    config (``noise``: the tracker's specification, ``settles``: whether the plant's servos take time to
-    settle; every controller is told both, for the shared termination)."""
-    if _is_kmf(config):
-        def init(key, n, m, S, noise, settles):
-            return ctl.init(config, key, n, m, S if config.discovery == "oracle" else None, dtype=S.dtype,
-                            tracker_noise=noise, settles=settles)
-
-        def step(state, obs, targets, joints, model):
-            return ctl.step(config, state, obs, targets)  # KMF sees poses only
-        return init, step
-    if isinstance(config, (baselines.BroydenConfig, baselines.DLSConfig)):
-        def init(key, n, m, S, noise, settles):
-            return baselines.init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise, settles=settles)
-
-        def step(state, obs, targets, joints, model):
-            if isinstance(config, baselines.DLSConfig):
-                return baselines.step(config, state, obs, targets, joints, model)
-            return baselines.step(config, state, obs, targets)  # Broyden sees poses only
-        return init, step
-    raise TypeError(f"unknown controller config {type(config).__name__}")
+    """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
+    discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
+    return int(config.budget) + int(build(config).extra_steps(m)) + 1
 
 
 def episode_fn(config, trace: bool, change: bool = False):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
-    ``model`` is the plant a model-based controller (DLS) believes in; the
-    others ignore it. ``extra``: ``noise (2,)`` and ``dropout (2,)`` (the tracker, see
+    ``config``: a registered controller's settings (``kmfjax.registry``); the engine uses only its
+    ``Controller`` interface. ``model`` is the plant a model-based controller (DLS) believes in; the
+    others are not given it. ``extra``: ``noise (2,)`` and ``dropout (2,)`` (the tracker, see
     ``kmfjax.tracker``) and, with ``change``, ``after`` (the plant from step
-    ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: empty the
-    KMF memory at the change). KMF episodes also report ``memory_size``, the
-    number of observations in the memory at the end. Success needs the controller to
+    ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: the controller's
+    ``on_change`` resets at the change; KMF empties its memory). A controller's ``report`` adds its own
+    results (KMF: ``memory_size``, the observations in its memory at the end). Success needs the controller to
     stop on "reached" *and* the true distances (without tracker noise) to be
     within ``sigma``. A non-finite true pose (the plant failed) ends the episode as
     ``numerical`` (a missing tracker frame does not).
     """
-    c_init, c_step = _controller(config)
+    ctrl = build(config)
 
     def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
         n, m = plant.n_points, plant.n_joints
         ps = reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
-        cs = c_init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
+        cs = ctrl.init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
 
         def plant_at(i):
             if not change:
@@ -179,17 +145,15 @@ def episode_fn(config, trace: bool, change: bool = False):
         def body(carry, i):
             ps, cs, left, fault, at_stop = carry
             pl = plant_at(i)
-            if change and _is_kmf(config):
-                fresh = init_memory(config.capacity, n, m, cs.memory.disp.dtype)
-                wipe = extra["reset_memory"] & (i == extra["change_step"])
-                cs = dataclasses.replace(cs, memory=jax.tree_util.tree_map(
-                    lambda a, b: jnp.where(wipe, b, a), cs.memory, fresh))
+            if change and ctrl.on_change is not None:
+                cs = ctrl.on_change(cs, extra["reset_memory"] & (i == extra["change_step"]))
             true_obs = observe(pl, ps)
             fault = fault | ~jnp.all(jnp.isfinite(true_obs))
             obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
             lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
             obs = jnp.where(lost[:, None], jnp.nan, obs)
-            cs_new, b, info = c_step(cs, obs, task.targets, joint_positions(pl, ps), model)
+            aux = Aux(joint_positions(pl, ps), model) if ctrl.needs_model else None
+            cs_new, b, info = ctrl.step(cs, obs, task.targets, aux)
             # A plant that failed: the episode stops where it is (reported as numerical).
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
             b = jnp.where(fault, jnp.zeros_like(b), b)
@@ -232,8 +196,8 @@ def episode_fn(config, trace: bool, change: bool = False):
             "final_q": joint_positions(plant, ps),
             "S": cs.S,
         }
-        if _is_kmf(config):
-            res["memory_size"] = jnp.sum(cs.memory.valid.astype(jnp.int32))
+        if ctrl.report is not None:
+            res.update(ctrl.report(cs))
         if trace:
             res["trace"] = tr
         return res
@@ -313,7 +277,7 @@ def check_targets(targets, atol: float = 1e-3) -> None:
 def run_episodes(
     plant: Plant,
     tasks: Task,
-    config: ctl.KMFConfig,
+    config,
     key: jax.Array,
     S=None,
     engine: EngineConfig = EngineConfig(),
@@ -328,14 +292,15 @@ def run_episodes(
     Args:
       plant: the plant (shared by all episodes).
       tasks: a batch of tasks, arrays ``(B, ...)``.
-      config: the controller settings.
+      config: the controller settings (an instance of a registered controller's config class,
+        ``kmfjax.registry``).
       key: the run's key; episode ``i`` uses ``fold_in(key, first_index + i)``.
       S: ``(n, m)`` oracle assignment (``discovery="oracle"``).
       engine: chunk size and tracing.
       progress: optional callable ``(episodes_done, total)`` after each chunk.
       plant_batched: ``plant`` carries one robot variant per episode
         (``stack_plants``); its arrays have the leading axis ``B``.
-      model: the plant a model-based controller (``DLSConfig``) uses for its
+      model: the plant a model-based controller (``Controller.needs_model``, e.g. DLS) uses for its
         Jacobian (default: the true ``plant``); give the nominal robot's
         plant to study a mis-specified model. Ignored by the others.
       plant_after: with ``engine.change_step > 0``, the robot from that step
@@ -363,7 +328,8 @@ def run_episodes(
         raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
                          "(experiment runs do this) and make the plant there too")
     tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype))
-    if not _is_kmf(config) or config.discovery == "oracle":
+    ctrl = build(config)
+    if ctrl.needs_S:
         if S is None:
             raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
         S = jnp.asarray(S, dtype)
@@ -381,12 +347,12 @@ def run_episodes(
         sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
         if sizes != {B}:
             raise ValueError(f"a batched plant must have one variant per task ({B}), got leading sizes {sorted(sizes)}")
-    dls = isinstance(config, baselines.DLSConfig)
-    if dls and model is None:
+    if ctrl.needs_model and model is None:
         if plant_batched:
-            raise ValueError("controller 'dls' with per-episode robot variants needs model= (the plant it believes in)")
+            raise ValueError(f"controller {spec_of(config).name!r} with per-episode robot variants needs model= "
+                             "(the plant it believes in)")
         model = plant
-    if not dls:
+    if not ctrl.needs_model:
         model = None
     change = int(engine.change_step) > 0
     if change != (plant_after is not None):

@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import json
 import logging
 import time
+import typing
 from pathlib import Path
 
 import jax
@@ -48,15 +50,14 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from . import robots
-from .baselines import BroydenConfig, DLSConfig
-from .controller import KMFConfig
+from . import registry
+from .registry import build
 from .engine import EngineConfig, episode_devices, oracle_assignment, run_episodes
 from .paper import cell_stats, format_table, paper_table, points_table
 from .plant import PlantConfig, make_plant
-from .regression import RegressionConfig
 from .results import episodes_frame, steps_frame
 from .run_store import Chunk, RunLocked, RunStore, atomic_write, is_complete, run_lock
-from .schema import PAPER_RESULTS, ConfigError, ControllerSchema
+from .schema import PAPER_RESULTS, ConfigError
 from .targets import TASK_JOINTS, named_task, random_tasks, stack_tasks
 
 __all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_compilation_cache", "EPISODE_COLUMNS",
@@ -64,8 +65,8 @@ __all__ = ["Cell", "CellInputs", "Plan", "plan", "cell_inputs", "run", "use_comp
 
 log = logging.getLogger("kmfjax")
 
+#: The built-in controllers (``kmfjax.registry.names()`` lists every registered one).
 CONTROLLERS = ("kmf", "broyden", "dls")
-_CONTROLLER_CONFIGS = {"kmf": KMFConfig, "broyden": BroydenConfig, "dls": DLSConfig}
 EPISODE_COLUMNS = (
     "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
@@ -147,29 +148,7 @@ def plan(cfg) -> Plan:
         _fail("confirm", f"(held frames averaged before success) must be >= 1, got {cfg.confirm}")
     if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
         _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
-    c = _container(cfg.controller)
-    name = c.pop("name")
-    c.pop("label", None)
-    if name not in CONTROLLERS:
-        _fail("controller.name", f"unknown controller {name!r}; available: {list(CONTROLLERS)}")
-    # One schema serves every controller (kmfjax.schema): a key another controller owns, set to
-    # other than its default, would be dropped in silence (controller=broyden controller.k=8,12 would
-    # run two identical jobs), so it fails here. (A key set to its default cannot be told apart.)
-    cls = _CONTROLLER_CONFIGS[name]
-    own = {f.name for f in dataclasses.fields(cls)} - {"sigma", "budget", "confirm", "regression"}
-    defaults = _container(OmegaConf.structured(ControllerSchema))
-    for k in sorted(c):
-        if k not in own and c[k] != defaults.get(k, c[k]):
-            _fail(f"controller.{k}", f"is not a setting of controller {name!r} (set to {c[k]!r}); its settings: "
-                                     f"{sorted(own)}")
-    settings = {k: c[k] for k in own}
-    extra = {}
-    if name == "kmf":
-        if settings.get("h_weights") is not None:
-            settings["h_weights"] = tuple(float(x) for x in settings["h_weights"])
-        extra["regression"] = _wrap("regression", RegressionConfig, **_container(cfg.regression))
-    kmf = _wrap("controller", cls, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
-                **extra, **settings)
+    controller = _controller_config(cfg)
     sc = cfg.scenario
     if int(sc.change_step) < 0:
         _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
@@ -229,7 +208,46 @@ def plan(cfg) -> Plan:
         for d in dofs:
             for task in tasks:
                 cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), task))
-    return Plan(kmf, plant_cfg, robots_by, tuple(cells), engine, models, after)
+    return Plan(controller, plant_cfg, robots_by, tuple(cells), engine, models, after)
+
+
+def _hashable(value):
+    """Lists from YAML as tuples: a controller config is a static (hashed) argument of the compiled episode."""
+    return tuple(_hashable(v) for v in value) if isinstance(value, list) else value
+
+
+def _controller_config(cfg):
+    """The registered controller's config (``kmfjax.registry``) from ``cfg.controller``, the shared top-level
+    keys and its config groups. A key that the controller does not have fails naming it (the built-in
+    controllers' schemas already refuse it when Hydra composes; a controller of one's own is checked here)."""
+    if cfg.controller is None:
+        _fail("controller", "no controller chosen: controller=<name> (one of the files in conf/controller)")
+    c = _container(cfg.controller)
+    name = c.pop("name", None)
+    c.pop("label", None)
+    module = c.pop("module", None)
+    if module:
+        try:
+            importlib.import_module(str(module))
+        except ImportError as e:
+            _fail("controller.module", f"cannot import {module!r} (the module that registers controller "
+                                       f"{name!r}): {e}")
+    try:
+        spec = registry.get(str(name))
+    except KeyError:
+        _fail("controller.name", f"unknown controller {name!r}; available: {registry.names()}"
+                                 + ("" if module else " (a controller of one's own: set controller.module to "
+                                                      "the module that registers it)"))
+    own = spec.settings()
+    for k in sorted(c):
+        if k not in own:
+            _fail(f"controller.{k}", f"is not a setting of controller {spec.name!r} (set to {c[k]!r}); its "
+                                     f"settings: {sorted(own)}")
+    hints = typing.get_type_hints(spec.config)
+    groups = {g: _wrap(g, hints[g], **_container(cfg[g])) for g in spec.groups}
+    settings = {k: _hashable(v) for k, v in c.items()}
+    return _wrap("controller", spec.config, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
+                 **groups, **settings)
 
 
 def controller_label(cfg) -> str:
@@ -305,7 +323,7 @@ def cell_inputs(cfg, p: Plan, cell: Cell, key, start: int = 0, count: int | None
     E = int(cfg.episodes) - int(start) if count is None else int(count)
     tasks, target_id = _cell_tasks(cfg, cell, robot, final_plant, key, int(start), E)
     model = None
-    if isinstance(p.controller, DLSConfig):
+    if build(p.controller).needs_model:
         model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
     return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
 

@@ -19,7 +19,7 @@ Layout of a composed config (``cfg``)::
     arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
     robot: RobotSchema       a robot spec (kmfjax.robots.make)
     plant: PlantSchema       kmfjax.plant.PlantConfig
-    controller: ControllerSchema   kmfjax.controller.KMFConfig (less sigma, budget)
+    controller: <name>_schema  the registered controller's config (kmfjax.registry), less sigma, budget, confirm
     regression: RegressionSchema   kmfjax.regression.RegressionConfig
     task: TaskSchema         random targets or named tasks
     engine: EngineSchema     chunk size, traces
@@ -34,8 +34,6 @@ import typing
 from dataclasses import field
 from typing import Any, Dict, List, Optional
 
-from .baselines import BroydenConfig
-from .controller import KMFConfig
 from .engine import EngineConfig
 from .plant import PlantConfig
 from .regression import RegressionConfig
@@ -44,7 +42,8 @@ __all__ = [
     "ConfigError",
     "RobotSchema",
     "PlantSchema",
-    "ControllerSchema",
+    "controller_schema",
+    "CONTROLLER_KEYS",
     "RegressionSchema",
     "TaskSchema",
     "EngineSchema",
@@ -116,13 +115,26 @@ def _schema_of(cls, name: str, drop=(), extra=()):
 
 #: ``kmfjax.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
 PlantSchema = _schema_of(PlantConfig, "PlantSchema")
-#: The KMF controller (``KMFConfig``) plus its ``name`` and an optional ``label`` (its name in the
-#: results, e.g. ``kmf_paper``); ``sigma``, ``budget`` and ``confirm`` are
-#: top-level keys. ``damping`` belongs to the baselines (``kmfjax.baselines``); ``probe``,
-#: ``step_size`` and ``max_joint_step`` are shared.
-ControllerSchema = _schema_of(KMFConfig, "ControllerSchema", drop=("sigma", "budget", "confirm", "regression"),
-                              extra=[("name", str, field(default="kmf")), ("label", Optional[str], field(default=None)),
-                                     ("damping", float, field(default=BroydenConfig.damping))])
+#: Keys every controller node has beside its settings: ``name`` (the registered controller), ``label``
+#: (its name in the results, e.g. ``kmf_paper``; default: ``name``) and ``module`` (a Python module to
+#: import before the plan, which registers a controller of one's own; ``kmfjax.registry``).
+CONTROLLER_KEYS = ("name", "label", "module")
+
+
+def controller_schema(spec) -> type:
+    """The structured config of one registered controller (``kmfjax.registry.ControllerSpec``): its config
+    dataclass's fields less the shared ones (``sigma``, ``budget``, ``confirm``: top-level keys) and the
+    config groups (KMF's ``regression``), plus ``name``, ``label`` and ``module``. ``conf/controller/*.yaml``
+    start from it (``defaults: [<name>_schema, _self_]``), so a key that controller does not have fails
+    when Hydra composes the config."""
+    from .registry import SHARED
+
+    title = "".join(part.capitalize() for part in spec.name.split("_"))
+    return _schema_of(spec.config, f"{title}ControllerSchema", drop=SHARED + tuple(spec.groups),
+                      extra=[("name", str, field(default=spec.name)), ("label", Optional[str], field(default=None)),
+                             ("module", Optional[str], field(default=None))])
+
+
 #: ``kmfjax.regression.RegressionConfig``.
 RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
 
@@ -178,7 +190,9 @@ class RunSchema:
     paper: Optional[str] = None
     robot: RobotSchema = field(default_factory=RobotSchema)
     plant: PlantSchema = field(default_factory=PlantSchema)
-    controller: ControllerSchema = field(default_factory=ControllerSchema)
+    # Each controller option brings its own schema (``controller_schema``); a controller of one's own
+    # may come without one (its keys are checked by ``kmfjax.experiment.plan`` against its config).
+    controller: Any = None
     regression: RegressionSchema = field(default_factory=RegressionSchema)
     task: TaskSchema = field(default_factory=TaskSchema)
     engine: EngineSchema = field(default_factory=EngineSchema)
@@ -189,11 +203,17 @@ _registered = False
 
 
 def register() -> None:
-    """Store ``RunSchema`` as ``run_schema`` in Hydra's ConfigStore (idempotent)."""
+    """Store ``RunSchema`` as ``run_schema`` and every registered controller's schema as
+    ``controller/<name>_schema`` in Hydra's ConfigStore (idempotent)."""
     global _registered
     if _registered:
         return
     from hydra.core.config_store import ConfigStore
 
-    ConfigStore.instance().store(name="run_schema", node=RunSchema)
+    from . import registry
+
+    store = ConfigStore.instance()
+    store.store(name="run_schema", node=RunSchema)
+    for name in registry.names():
+        store.store(group="controller", name=f"{name}_schema", node=controller_schema(registry.get(name)))
     _registered = True

@@ -174,9 +174,6 @@ BAD = [
     (["task.kind=magic"], "task.kind"),
     (["controller.name=nope"], "controller.name"),
     (["controller.tau=-1"], "controller.tau"),
-    (["controller=broyden", "controller.k=8"], "controller.k"),  # a KMF key on a baseline: not dropped in silence
-    (["controller=dls", "controller.trust=fixed"], "controller.trust"),
-    (["controller.damping=0.5"], "controller.damping"),  # a baseline key on KMF
     (["plant.mode=warp"], "plant.mode"),
     (["regression.optimizer=lbfgs"], "regression.optimizer"),
     (["paper=table9"], "paper"),
@@ -192,12 +189,24 @@ def test_bad_values_name_the_key(overrides, key, tmp_path):
     assert not (tmp_path / "out").exists()  # nothing written, nothing compiled
 
 
-@pytest.mark.parametrize("override,key", [("controller.kk=3", "kk"), ("controller.k=abc", "controller.k"),
-                                          ("sigma=small", "sigma"), ("episodes=[1]", "episodes")])
+@pytest.mark.parametrize("override,key", [
+    ("controller.kk=3", "kk"), ("controller.k=abc", "controller.k"), ("sigma=small", "sigma"),
+    ("episodes=[1]", "episodes"),
+    # Each controller has its own schema: a key of another controller is not dropped in silence
+    # (controller=broyden controller.k=8,12 would run two identical jobs).
+    ("controller=broyden controller.k=8", "controller.k"), ("controller=dls controller.trust=fixed", "controller.trust"),
+    ("controller.damping=0.5", "controller.damping"),  # a baseline key on KMF
+])
 def test_typos_and_types_fail_in_hydra(override, key):
     with pytest.raises((HydraException, OmegaConfBaseException)) as e:
-        compose([override])
+        compose(override.split())
     assert key in str(e.value)
+
+
+def test_a_key_added_past_the_schema_still_fails_naming_it(tmp_path):
+    cfg = compose(["controller=broyden", "+controller.k=8"])
+    with pytest.raises(ConfigError, match=r"^controller.k: is not a setting of controller 'broyden'"):
+        experiment.plan(cfg)
 
 
 def test_compare_multirun_and_table(compare_run, capsys):

@@ -45,7 +45,7 @@ CONFIG_CASES = {
     "episodes < 1": (["episodes=0"], r"episodes: must be >= 1, got 0"),
     "chunk size < 1": (["engine.chunk_size=0"], r"engine.chunk_size must be >= 1, got 0"),
     "more devices than there are": (["engine.devices=64"], r"engine.devices=64: only \d+ local device"),
-    "unknown controller name": (["controller.name=pid"], r"controller.name: unknown controller 'pid'; available: \['kmf', 'broyden', 'dls'\]"),
+    "unknown controller name": (["controller.name=pid"], r"controller.name: unknown controller 'pid'; available: \[.*'broyden', 'dls', 'kmf'.*\] \(a controller of one's own: set controller.module"),
 }
 
 

@@ -1,3 +1,6 @@
 # The KMF multi-point controller with the measured defaults (kmfjax.controller.KMFConfig):
 # one fused regression for all points (Eq. 29), oracle actuator assignment.
+defaults:
+  - kmf_schema  # the kmf controller's keys and types (kmfjax.schema.controller_schema)
+  - _self_
 name: kmf
