@@ -79,7 +79,7 @@ def workload(overrides, episodes: int):
     cfg = kmfjax.compose(["experiment=robustness", f"episodes={episodes}", "progress=false", *overrides])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
-    return cfg, p, cell_inputs(cfg, p, p.cells[0], key), jax.random.fold_in(key, 1)
+    return cfg, p, cell_inputs(p, p.cells[0], key), jax.random.fold_in(key, 1)
 
 
 def _take(tasks, B):

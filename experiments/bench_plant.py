@@ -139,7 +139,7 @@ def scenario_table(names, settle_steps: int = 200, horizon: int = 40, step: floa
         scenario, *more = name.split("+")
         cfg = compose(["experiment=robustness", f"scenario={scenario}", "episodes=1", "progress=false", *more])
         p = experiment.plan(cfg)
-        c = experiment.cell_inputs(cfg, p, p.cells[0], jax.random.key(0))
+        c = experiment.cell_inputs(p, p.cells[0], jax.random.key(0))
         plant = c.plant
         home = jnp.asarray(c.robot.home, jnp.float32)
 

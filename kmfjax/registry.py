@@ -61,15 +61,23 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol
 
-__all__ = ["Controller", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of", "SHARED"]
+__all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of", "SHARED"]
 
 #: Settings every controller takes from the run's top-level keys, not from ``controller.*``.
 SHARED = ("sigma", "budget", "confirm")
 
 #: Modules that register the built-in controllers (imported on the first lookup).
 _BUILTIN_MODULES = ("kmfjax.controller", "kmfjax.baselines")
+
+
+class ControllerConfig(Protocol):
+    """What every registered controller's config has (a frozen dataclass: hashable, a static argument)."""
+
+    sigma: float
+    budget: int
+    confirm: int
 
 
 class Aux(NamedTuple):

@@ -158,4 +158,4 @@ def init_termination(n_points: int, dtype, confirm: int, tracker_noise, settles)
 def check_confirm(confirm) -> None:
     """Raise ``ValueError`` unless ``confirm >= 1``."""
     if int(confirm) < 1:
-        raise ValueError(f"confirm (held frames averaged before success) must be >= 1, got {confirm}")
+        raise ValueError(f"confirm: (held frames averaged before success) must be >= 1, got {confirm}")

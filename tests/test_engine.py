@@ -122,7 +122,7 @@ def test_probe_discovery_finds_the_true_assignment():
 
 @pytest.mark.parametrize(
     "kwargs, key",
-    [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "controller.sigma"), ({"budget": 0}, "controller.budget"),
+    [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "sigma"), ({"budget": 0}, "budget"),
      ({"k": 80, "capacity": 64}, "must not exceed controller.capacity"), ({"tau": -0.1}, "controller.tau"),
      ({"combine": "median"}, "controller.combine"), ({"discovery": "guess"}, "controller.discovery"),
      ({"interpolation": "linear"}, "controller.interpolation")],

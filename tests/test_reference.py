@@ -62,7 +62,7 @@ def workload():
                           "engine.trace=true", "progress=false", "controller=kmf_paper"])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
-    return cfg, p, cell_inputs(cfg, p, p.cells[0], key), jax.random.fold_in(key, 1)
+    return cfg, p, cell_inputs(p, p.cells[0], key), jax.random.fold_in(key, 1)
 
 
 def test_reference_plant_matches_the_mjx_plant(workload):

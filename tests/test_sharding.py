@@ -30,14 +30,14 @@ SCRIPT = textwrap.dedent(
     cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=25", "progress=false", "controller=broyden"])
     p = plan(cfg)
     key = jax.random.key(int(cfg.seed))
-    c = cell_inputs(cfg, p, p.cells[0], key)
+    c = cell_inputs(p, p.cells[0], key)
     out = {}
     for name, devices, chunk in (("one", 1, 10), ("four", 4, 8), ("one_by_1", 1, 1)):
         engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
         res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
         out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
     # A run of 4 episodes (its own tasks, built for episodes 0..3 alone), chunks of 2 as above.
-    c4 = cell_inputs(cfg, p, p.cells[0], key, count=4)
+    c4 = cell_inputs(p, p.cells[0], key, count=4)
     res = run_episodes(c4.plant, c4.tasks, p.controller, jax.random.fold_in(key, 1), S=c4.S,
                        engine=dataclasses.replace(p.engine, chunk_size=2))
     out["first4"] = {k: np.asarray(res[k]).tolist() for k in out["one"]}

@@ -1,0 +1,43 @@
+"""JAX's process-wide settings, in one place: the compilation cache and the arithmetic's precision.
+
+(The CPU compiler's XLA flags are set earlier, at ``import kmfjax``, by ``kmfjax._xla_flags``: XLA reads
+them when its first backend starts.)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from pathlib import Path
+
+import jax
+
+__all__ = ["use_compilation_cache", "arithmetic"]
+
+log = logging.getLogger("kmfjax")
+
+
+def use_compilation_cache(path) -> str | None:
+    """Keep JAX's compiled programs in ``path`` (``~`` expanded) unless a cache folder is already
+    set (``JAX_COMPILATION_CACHE_DIR`` or ``jax_compilation_cache_dir``) or ``path`` is ``None``.
+
+    Returns the folder in use. JAX fixes the folder at its first compilation in a process, so
+    call this before anything is compiled (``run`` does).
+    """
+    current = jax.config.jax_compilation_cache_dir
+    if current or path is None:
+        return current or None
+    folder = Path(str(path)).expanduser()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        log.warning("engine.compilation_cache=%s cannot be used (%s); compiling without a cache", path, e)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return str(folder)
+
+
+def arithmetic(dtype: str):
+    """A context in which the engine may compute in ``dtype``: ``"float64"`` switches JAX's x64 mode on
+    (make the plants inside it too, so that MJX computes in float64 as well); ``"float32"`` changes nothing."""
+    return jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext()
