@@ -6,7 +6,7 @@ Layout of ``out_dir`` while a run is in progress:
   less the keys that cannot change a result: ``progress``,
   ``engine.devices`` and ``engine.compilation_cache``), the chunk plan (cell, first and last episode of every
   chunk) and one record per finished chunk (``wall_s``, the ``attempt`` that
-  computed it). Rewritten atomically after every chunk;
+  computed it, and the SHA-256 of each of its files). Rewritten atomically after every chunk;
 - ``chunks/c<cell>_e<first>.parquet`` (episodes) and, with tracing,
   ``chunks/c<cell>_e<first>.steps.parquet``: one chunk's rows, each written to
   a temporary name and renamed.
@@ -14,7 +14,8 @@ Layout of ``out_dir`` while a run is in progress:
 A chunk is finished once its record is in the manifest (its files are renamed
 into place before the record is written, so a record never points at a
 missing or partial file). Running the same config into the same directory
-again computes only the chunks without a record; a different config is
+again computes only the chunks without a record, and those whose file is missing, truncated or
+altered (its checksum differs from the record's; a warning names it); a different config is
 refused with the keys that differ. At the end the chunks are combined into
 ``episodes.parquet`` and ``steps.parquet`` (streamed, one chunk in memory at a
 time), ``summary.json`` is written, the manifest is marked ``complete`` and
@@ -35,6 +36,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import shutil
 import socket
@@ -42,10 +44,11 @@ from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["Chunk", "RunStore", "atomic_write", "fingerprint_config", "is_complete", "run_lock", "RunLocked",
+__all__ = ["Chunk", "RunStore", "atomic_write", "file_sha256", "fingerprint_config", "is_complete", "run_lock", "RunLocked",
            "IGNORED_KEYS", "SUMMARY", "EPISODES", "LOCK"]
 
 FORMAT = 1
+log = logging.getLogger("kmfjax")
 # Keys that cannot change any episode's result (device count: tests/test_sharding.py).
 IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache")
 
@@ -117,6 +120,15 @@ def atomic_write(path: Path, write) -> None:
     os.replace(tmp, path)
 
 
+def file_sha256(path) -> str:
+    """The SHA-256 of a file's bytes (hex), read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def _flatten(d, prefix=""):
     out = {}
     for k, v in d.items():
@@ -178,6 +190,8 @@ class RunStore:
             self.attempt = int(old.get("attempts", 0)) + 1
             self.records = dict(old.get("chunks", {}))
             self.complete = bool(old.get("complete", False))
+            if not self.complete:
+                self._check_chunks()
         else:
             self.attempt, self.records, self.complete = 1, {}, False
         self._header = {"format": FORMAT, "fingerprint": digest, "config": flat, "chunk_size": self.chunk_size,
@@ -185,6 +199,20 @@ class RunStore:
         if not self.complete:
             self.chunk_dir.mkdir(parents=True, exist_ok=True)
             self._save()
+
+    def _check_chunks(self) -> None:
+        """Drop the record of every chunk whose files are missing or differ from their checksums (recomputed)."""
+        for ch in self.plan:
+            rec = self.records.get(ch.name)
+            if rec is None:
+                continue
+            for table, digest in rec.get("sha256", {}).items():
+                f = self._file(ch, table)
+                if not f.is_file() or file_sha256(f) != digest:
+                    what = "missing" if not f.is_file() else "truncated or altered (its checksum differs)"
+                    log.warning("%s: chunk %s: %s is %s; computing the chunk again", self.dir, ch.name, f.name, what)
+                    del self.records[ch.name]
+                    break
 
     def forget(self) -> None:
         """A complete run whose combined tables are gone: forget its chunks, to run it again."""
@@ -224,8 +252,11 @@ class RunStore:
         if steps is not None:
             atomic_write(self._file(chunk, "steps"), lambda f: steps.to_parquet(f, index=False))
         atomic_write(self._file(chunk), lambda f: episodes.to_parquet(f, index=False))
+        sums = {"episodes": file_sha256(self._file(chunk))}
+        if steps is not None:
+            sums["steps"] = file_sha256(self._file(chunk, "steps"))
         self.records[chunk.name] = {"cell": chunk.cell, "start": chunk.start, "stop": chunk.stop,
-                                    "wall_s": float(wall_s), "attempt": self.attempt}
+                                    "wall_s": float(wall_s), "attempt": self.attempt, "sha256": sums}
         self._save()
 
     def episodes(self) -> pd.DataFrame:

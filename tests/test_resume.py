@@ -169,3 +169,51 @@ def test_a_second_process_on_the_same_run_directory_is_refused(tmp_path, uninter
     with pytest.raises(ConfigError, match="another-host"):
         experiment.run(compose(OVERRIDES), d)
     (d / "run.lock").unlink()
+
+
+def test_store_recomputes_a_chunk_whose_file_was_truncated_or_altered(tmp_path, caplog):
+    store = RunStore(tmp_path, {"a": 1}, n_cells=1, episodes=6, chunk_size=2)
+    ep = pd.DataFrame({"episode": [0, 1], "x": [1.0, 2.0]})
+    for ch in store.plan:
+        store.write(ch, ep, ep if ch.start == 4 else None, 0.5)
+    recs = _manifest(tmp_path)["chunks"]
+    assert set(recs[store.plan[2].name]["sha256"]) == {"episodes", "steps"} and len(recs[store.plan[0].name]["sha256"]["episodes"]) == 64
+    first, second, third = (tmp_path / "chunks" / f"{ch.name}.parquet" for ch in store.plan)
+    first.write_bytes(first.read_bytes()[:-10])  # truncated
+    data = bytearray(second.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one byte altered, same size
+    second.write_bytes(bytes(data))
+    (tmp_path / "chunks" / f"{store.plan[2].name}.steps.parquet").write_bytes(b"")  # its steps lost
+    caplog.set_level("WARNING", logger="kmfjax")
+    again = RunStore(tmp_path, {"a": 1}, n_cells=1, episodes=6, chunk_size=2)
+    assert [c.start for c in again.pending(0)] == [0, 2, 4]
+    assert "truncated or altered" in caplog.text and store.plan[0].name in caplog.text
+    # Rewritten, they are finished again.
+    for ch in again.plan:
+        again.write(ch, ep, None, 0.5)
+    assert RunStore(tmp_path, {"a": 1}, n_cells=1, episodes=6, chunk_size=2).pending(0) == []
+
+
+def test_a_run_resumed_over_a_damaged_chunk_recomputes_it(tmp_path, uninterrupted, monkeypatch):
+    """A run that died after 3 chunks, one of whose files was then truncated: the resumed run computes that
+    chunk again and its tables equal the uninterrupted run's."""
+    calls = []
+    real = experiment.run_chunk
+
+    def dies_after_three(*args):
+        if len(calls) == 3:
+            raise KeyboardInterrupt("killed")
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(experiment, "run_chunk", dies_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        experiment.run(compose(OVERRIDES), tmp_path)
+    monkeypatch.setattr(experiment, "run_chunk", real)
+    damaged = tmp_path / "chunks" / "c0000_e000000002.parquet"
+    damaged.write_bytes(damaged.read_bytes()[: damaged.stat().st_size // 2])
+    summary = experiment.run(compose(OVERRIDES), tmp_path)
+    assert summary["chunks"] == {"total": N_CHUNKS, "computed": N_CHUNKS - 2, "from_earlier_attempts": 2}
+    whole, _ = uninterrupted
+    a, b = (pd.read_parquet(d / "episodes.parquet").drop(columns=["wall_s"]) for d in (tmp_path, whole))
+    pd.testing.assert_frame_equal(a, b)
