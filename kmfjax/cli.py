@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import experiment, gpu_slots, schema
 from .job_status import ERROR_FILE
-from .robots.registry import conf_dir
+from .robots.registry import conf_search_path
 from .run_store import atomic_write, is_complete
 from .schema import ConfigError
 
@@ -49,10 +49,15 @@ def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
     ``return_hydra=True`` adds the ``hydra`` node, e.g. a sweep's parameters).
     """
     from hydra import compose as _compose
-    from hydra import initialize_config_dir
+    from hydra import initialize_config_dir, initialize_config_module
 
     schema.register()
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"), warnings.catch_warnings():
+    where = conf_search_path()
+    if where.startswith("pkg://"):
+        init = initialize_config_module(config_module=where[len("pkg://"):], version_base="1.3")
+    else:
+        init = initialize_config_dir(config_dir=where, version_base="1.3")
+    with init, warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=_SCHEMA_MATCHING, category=UserWarning)
         return _compose(config_name="config", overrides=list(overrides), return_hydra_config=return_hydra)
 
@@ -131,9 +136,11 @@ def app(cfg: DictConfig) -> dict:
 
 
 def main() -> None:
-    """Console script: the config directory is the repository's ``conf/`` (or ``$KMFJAX_CONF_DIR``)."""
+    """Console script: the configs are the package's (``kmfjax.robots.registry.conf_search_path``: the
+    installed ``kmfjax/conf``, the checkout's ``conf/``, or ``$KMFJAX_CONF_DIR``); add folders of one's own
+    with ``hydra.searchpath=[file:///path]`` or ``--config-dir /path``."""
     schema.register()
-    hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="config")(app)()
+    hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(app)()
 
 
 if __name__ == "__main__":
