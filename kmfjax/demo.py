@@ -1,4 +1,4 @@
-"""A short tour of the dual-quaternion kernels (the README's main job for now).
+"""A short tour of the dual-quaternion kernels (``kmfjax-demo``).
 
 Run as ``kmfjax-demo`` or ``python -m kmfjax.demo``. Prints the paper's
 distance scale, the Table 2 target as a DQ, a ScLERP path towards it, and
