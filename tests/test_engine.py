@@ -43,6 +43,7 @@ def test_controller_never_sees_the_plant():
     assert list(inspect.signature(controller.step).parameters) == ["config", "state", "observation", "targets"]
 
 
+@pytest.mark.slow  # the MJX form of test_controller's reach tests (the table2 run of test_experiment covers the engine)
 def test_table2_two_dof_succeeds_fast():
     robot = robots.make("continuum9", sites=ARRANGEMENTS[1])
     plant = make_plant(robot, PlantConfig(n_enabled=2))
@@ -98,6 +99,7 @@ def test_three_point_random_targets_and_engine_properties(three):
     assert len(steps) == 32 * res["trace"]["dist"].shape[1] * 3
 
 
+@pytest.mark.slow  # the MJX form of test_controller.test_probe_discovery_finds_the_assignment
 def test_probe_discovery_finds_the_true_assignment():
     """Discovery is per point, so one run with every site of the paper's arrangements covers them all."""
     sites = sorted({s for a in ARRANGEMENTS.values() for s in a}, key=lambda s: int(s[4:-4]))

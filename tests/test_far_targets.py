@@ -14,7 +14,6 @@ from kmfjax import experiment
 from kmfjax.cli import compose
 
 
-@pytest.mark.slow
 def test_table4_task3_three_points_reaches(tmp_path):
     cfg = compose(["experiment=table4", "task=table4_task3", "arrangement=three", "episodes=8",
                    "engine.chunk_size=8", "progress=false"])

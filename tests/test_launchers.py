@@ -52,7 +52,6 @@ def _assert_four_complete_runs(sweep_dir):
     assert len(results.load(sweep_dir, table="steps")) > 0
 
 
-@pytest.mark.slow
 def test_joblib_launcher_runs_four_jobs_in_parallel_workers(tmp_path):
     d = tmp_path / "joblib"
     proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *SEEDS)

@@ -75,6 +75,7 @@ def test_reference_plant_matches_the_mjx_plant(workload):
         assert err.max() < 1e-5
 
 
+@pytest.mark.slow  # a heavy accuracy test: 75 s of sequential NumPy/SciPy/MuJoCo episodes
 def test_reference_reproduces_the_engine_success_rate(workload):
     cfg, p, c, key = workload
     ref = reference.run_episodes(c.robot, c.tasks, c.S, p.controller, seed=int(cfg.seed))

@@ -65,7 +65,6 @@ def uninterrupted(tmp_path_factory):
     return d, experiment.run(compose(OVERRIDES), d)
 
 
-@pytest.mark.slow
 def test_killed_run_resumes_without_recomputing_or_losing_chunks(killed_and_resumed):
     d, after_kill, files, log = killed_and_resumed
     done_before = after_kill["chunks"]
@@ -89,7 +88,6 @@ def test_killed_run_resumes_without_recomputing_or_losing_chunks(killed_and_resu
     assert not (d / "chunks").exists()  # combined into the run's tables
 
 
-@pytest.mark.slow
 def test_resumed_tables_equal_an_uninterrupted_run(killed_and_resumed, uninterrupted):
     d, *_ = killed_and_resumed
     whole, _ = uninterrupted
@@ -102,7 +100,6 @@ def test_resumed_tables_equal_an_uninterrupted_run(killed_and_resumed, uninterru
     assert list(ep["episode"]) == list(range(60)) and ep["success"].nunique() == 2  # the episodes differ
 
 
-@pytest.mark.slow
 def test_finished_run_is_not_run_again_and_another_config_is_refused(uninterrupted):
     d, summary = uninterrupted
     before = (d / "episodes.parquet").stat().st_mtime_ns
