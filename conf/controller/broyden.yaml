@@ -4,7 +4,5 @@ defaults:
   - broyden_schema  # the broyden controller's keys and types (kmfjax.schema.controller_schema)
   - _self_
 name: broyden
-step_size: 0.08
-damping: 0.02
-max_joint_step: 0.1
-probe: 0.05
+# Every setting's default is the config dataclass's (step_size, damping, max_joint_step, probe):
+# `kmfjax --cfg job controller=broyden` shows them.

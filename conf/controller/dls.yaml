@@ -4,6 +4,5 @@ defaults:
   - dls_schema  # the dls controller's keys and types (kmfjax.schema.controller_schema)
   - _self_
 name: dls
-step_size: 0.08
-damping: 0.02
-max_joint_step: 0.1
+# Every setting's default is the config dataclass's (step_size, damping, max_joint_step):
+# `kmfjax --cfg job controller=dls` shows them.
