@@ -34,6 +34,7 @@ from .dq import dq_dist
 from .episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from .plant import Plant, actuate, joint_positions, observe, reset
 from .registry import Aux, build, spec_of
+from .traced import numbers, structure, with_numbers
 from .targets import Task
 from .tracker import check_tracker, dropouts, noisy
 
@@ -118,10 +119,15 @@ def episode_fn(config, trace: bool, change: bool = False):
     stop on "reached" *and* the true distances (without tracker noise) to be
     within ``sigma``. A non-finite true pose (the plant failed) ends the episode as
     ``numerical`` (a missing tracker frame does not).
+
+    ``config`` may be a ``kmfjax.traced.structure``: its float settings then come from
+    ``extra["numbers"]`` (path -> array), so one compiled program serves every value of them.
     """
-    ctrl = build(config)
+    static = config
 
     def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
+        config = with_numbers(static, extra["numbers"]) if "numbers" in extra else static
+        ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
         ps = reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
@@ -215,7 +221,7 @@ SETTLE_STEPS = 25
 def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
     ep = episode_fn(config, trace, change)
     pa = 0 if plant_batched else None
-    extra_axes = {"noise": None, "dropout": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
+    extra_axes = {"noise": None, "dropout": None, "numbers": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
@@ -361,8 +367,11 @@ def run_episodes(
         shapes = lambda p: [np.shape(x) for x in jax.tree_util.tree_leaves(p)]  # noqa: E731
         if shapes(plant_after) != shapes(plant):
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
-    fn = _compiled_chunk(config, bool(engine.trace), bool(plant_batched), change)
-    extra = {"noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
+    # One program per structure: the float settings are data (kmfjax.traced), so a sweep over them
+    # compiles once.
+    fn = _compiled_chunk(structure(config), bool(engine.trace), bool(plant_batched), change)
+    extra = {"numbers": {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()},
+             "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
              "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype)}
     outs = []
     done = 0

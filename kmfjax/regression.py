@@ -271,7 +271,7 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
     k = w.shape[0]
     lo = config.w_min if lo is None else lo
     hi = config.w_max if hi is None else hi
-    floor = jnp.asarray(max(config.smoothing, 1e-6), Qs.dtype)
+    floor = jnp.maximum(jnp.asarray(config.smoothing, Qs.dtype), 1e-6)
 
     def dists_sq(u):
         w = _lift(L, u)

@@ -13,6 +13,7 @@ import pytest
 from kmfjax import robots
 from kmfjax.controller import DONE, EXPLORE_MARGIN, REASONS, KMFConfig, exploration_steps
 from kmfjax.engine import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
+from kmfjax.traced import structure
 from kmfjax.plant import PlantConfig, make_plant
 from kmfjax.results import episodes_frame, steps_frame
 from kmfjax.targets import named_task, random_tasks, stack_tasks
@@ -69,7 +70,7 @@ def test_three_point_random_targets_and_engine_properties(three):
     robot, plant, S = three
     tasks = random_tasks(plant, jax.random.key(11), 32, -0.6, 0.6)
     key = jax.random.key(5)
-    fn = _compiled_chunk(CFG, True)
+    fn = _compiled_chunk(structure(CFG), True)
     before = fn._cache_size()
     res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True))
     assert fn._cache_size() - before <= 1  # four chunks, one compilation

@@ -1,0 +1,91 @@
+"""Float settings as data (kmfjax.traced): one compiled episode program per structure, whatever the numbers."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+
+import jax
+import numpy as np
+import pytest
+
+from kmfjax import robots
+from kmfjax.baselines import BroydenConfig
+from kmfjax.controller import KMFConfig
+from kmfjax.engine import EngineConfig, _compiled_chunk, episode_fn, oracle_assignment, run_episodes
+from kmfjax.plant import make_plant
+from kmfjax.regression import RegressionConfig
+from kmfjax.targets import random_tasks
+from kmfjax.traced import TRACED, numbers, structure, with_numbers
+
+CFG = KMFConfig(budget=25)
+
+
+def test_structure_keeps_the_shape_and_drops_the_numbers():
+    a, b = KMFConfig(sigma=0.02, tau=0.05), KMFConfig(sigma=0.03, regression=RegressionConfig(ridge=0.5))
+    assert structure(a) == structure(b) and hash(structure(a)) == hash(structure(b))
+    assert structure(KMFConfig(k=12)) != structure(a)  # an int changes the program
+    assert structure(KMFConfig(combine="mean", weights="free")) != structure(a)
+    nums = numbers(b)
+    assert nums["sigma"] == 0.03 and nums["regression.ridge"] == 0.5 and "k" not in nums and "budget" not in nums
+    assert structure(a).sigma is TRACED and structure(a).regression.learning_rate is TRACED
+    assert structure(a).k == a.k and structure(a).regression.iterations == a.regression.iterations
+    back = with_numbers(structure(b), nums)
+    assert back == b
+    assert set(numbers(BroydenConfig())) == {"sigma", "step_size", "damping", "max_joint_step", "probe"}
+    assert pickle.loads(pickle.dumps(structure(a))) == structure(a)  # launchers pickle configs
+
+
+def test_a_static_field_can_be_declared():
+    @dataclasses.dataclass(frozen=True)
+    class Own:
+        __static_fields__ = ("width",)
+        sigma: float = 0.03
+        budget: int = 10
+        confirm: int = 3
+        width: float = 2.0
+
+    assert set(numbers(Own())) == {"sigma"} and structure(Own()).width == 2.0
+
+
+@pytest.fixture(scope="module")
+def planar():
+    robot = robots.make("planar2")
+    plant = make_plant(robot)
+    tasks = random_tasks(plant, jax.random.key(3), 4, -0.6, 0.6)
+    return plant, tasks, oracle_assignment(robot, plant)
+
+
+def test_a_sweep_of_sigma_and_one_of_tau_compile_once(planar):
+    plant, tasks, S = planar
+    engine = EngineConfig(chunk_size=4)
+    fn = _compiled_chunk(structure(CFG), False, False, False)
+    misses, before = _compiled_chunk.cache_info().misses, fn._cache_size()
+    out = {}
+    for sigma in (0.01, 0.02, 0.03, 0.04):
+        out[("sigma", sigma)] = run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma), jax.random.key(0),
+                                             S=S, engine=engine)
+    for tau in (0.01, 0.02, 0.03, 0.05):
+        out[("tau", tau)] = run_episodes(plant, tasks, dataclasses.replace(CFG, tau=tau), jax.random.key(0), S=S,
+                                         engine=engine)
+    assert _compiled_chunk.cache_info().misses == misses  # the one structure's program, from the cache
+    assert fn._cache_size() - before <= 1  # traced once (0 where an earlier test of this worker did)
+    # The numbers do act: a looser sigma stops sooner, another tau explores differently.
+    steps = {k: v["steps"] for k, v in out.items()}
+    assert steps[("sigma", 0.04)].sum() <= steps[("sigma", 0.01)].sum()
+    assert not np.array_equal(out[("tau", 0.01)]["final_q"], out[("tau", 0.05)]["final_q"])
+
+
+def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(planar):
+    """The same episodes as the program with the numbers as compile-time constants: equal success, steps and
+    reasons; final distances to float rounding."""
+    plant, tasks, S = planar
+    cfg = dataclasses.replace(CFG, sigma=0.025, tau=0.04)
+    traced = run_episodes(plant, tasks, cfg, jax.random.key(1), S=S, engine=EngineConfig(chunk_size=4))
+    const = jax.jit(jax.vmap(episode_fn(cfg, False), in_axes=(None, 0, 0, None, None, None)))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(np.arange(4))
+    extra = {"noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32)}
+    ref = jax.device_get(const(plant, tasks, keys, np.asarray(S, np.float32), None, extra))
+    for k in ("success", "steps", "explore_steps", "reason"):
+        np.testing.assert_array_equal(traced[k], ref[k], err_msg=k)
+    np.testing.assert_allclose(traced["final_dist"], ref["final_dist"], rtol=0, atol=1e-5)
