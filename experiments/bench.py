@@ -5,6 +5,7 @@
     python experiments/bench.py --quick                  # tiny smoke run (the test suite)
     python experiments/bench.py --robustness             # also: the full robustness experiment, timed
     python experiments/bench.py --memory 1000,10000      # also: peak RSS of runs of 1,000 and 10,000 episodes
+    python experiments/bench.py --startup 64             # only: process start-up, cold and warm, and a sigma sweep
     python experiments/bench.py --controllers kmf,kmf_paper --plants kinematic --reference 0 --split-batch 0
                                                          # per-step cost of controller configs side by side
 
@@ -187,6 +188,36 @@ def robustness_run(chunk: int, episodes: int = 1000, extra=()) -> tuple[float, f
     return wall, rss
 
 
+def startup_table(episodes: int, sigmas=(0.01, 0.02, 0.03, 0.04)) -> pd.DataFrame:
+    """Wall times of whole ``kmfjax experiment=robustness episodes=<episodes>`` processes, side by side:
+
+    one job with an empty compilation cache (cold) and again with the cache it left (warm); and a
+    ``len(sigmas)``-job sweep of ``sigma`` (``-m``, the jobs in one process), cold, with the float settings
+    as data (``engine.traced_numbers=true``, one program for every sigma) and compiled in as constants
+    (``false``, one program per value). Ratio: the sweep's time over the cold single job's.
+    """
+    base = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", f"episodes={episodes}", "progress=false"]
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        def timed(label, args, cache):
+            t0 = time.perf_counter()
+            subprocess.run([*base, *args, f"engine.compilation_cache={cache}"], check=True, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            rows.append({"run": label, "jobs": len(sigmas) if "-m" in args else 1, "wall_s": time.perf_counter() - t0})
+            print(f"  {label}: {rows[-1]['wall_s']:.1f} s", flush=True)
+
+        timed("one job, cold cache", [f"hydra.run.dir={tmp}/one"], f"{tmp}/cache1")
+        timed("one job, warm cache", [f"hydra.run.dir={tmp}/one_again"], f"{tmp}/cache1")
+        sweep = ["-m", "sigma=" + ",".join(str(x) for x in sigmas)]
+        timed("sigma sweep, cold, traced numbers", [*sweep, f"hydra.sweep.dir={tmp}/sweep_traced"], f"{tmp}/cache2")
+        timed("sigma sweep, cold, numbers as constants",
+              [*sweep, "engine.traced_numbers=false", f"hydra.sweep.dir={tmp}/sweep_const"], f"{tmp}/cache3")
+    table = pd.DataFrame(rows)
+    table["x one cold job"] = table["wall_s"] / table["wall_s"].iloc[0]
+    return table
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1,16,256,1024", help="comma-separated batch sizes")
@@ -203,8 +234,19 @@ def main(argv=None):
     ap.add_argument("--controllers", default="kmf", help="comma-separated controller configs (conf/controller); "
                     "the batch sweep runs each, the first also for the reference and the split, and prints the "
                     "ratio of their per-step costs; 'kmf+controller.k=12' adds overrides")
+    ap.add_argument("--startup", type=int, metavar="EPISODES",
+                    help="only the start-up table: whole kmfjax processes of a robustness run of EPISODES episodes, "
+                         "cold and warm, and a 4-job sigma sweep with traced numbers and with constants")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
+    if args.startup:
+        print(f"device: {device_name()}; jax {jax.__version__}\nStart-up: whole processes, robustness, "
+              f"{args.startup} episodes", flush=True)
+        table = startup_table(args.startup)
+        print(table.to_string(index=False, float_format="{:.2f}".format))
+        if args.out:
+            table.to_csv(f"{args.out}_startup.csv", index=False)
+        return table, None
     batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
     plants = ["kinematic"] if args.quick else args.plants.split(",")
     if min(batches) < 1:

@@ -65,7 +65,10 @@ class EngineConfig:
     bit on a forced 4-device CPU). ``dtype``: the
     controller's arithmetic (``"float64"`` needs JAX's x64 mode, which
     ``experiment.run`` switches on for it; make the plant inside it too, so
-    that MJX computes in float64 as well).
+    that MJX computes in float64 as well). ``traced_numbers``: the controller's float settings
+    are data (``kmfjax.traced``: one program per structure, a sweep over them compiles once);
+    ``False`` compiles them in as constants, one program per value (the earlier behaviour, kept
+    to measure against: ``experiments/bench.py --startup``).
     """
 
     chunk_size: int = 256
@@ -78,6 +81,7 @@ class EngineConfig:
     reset_memory: bool = False
     devices: int = 1
     dtype: str = "float32"
+    traced_numbers: bool = True
 
     def __post_init__(self):
         if self.dtype not in ("float32", "float64"):
@@ -126,7 +130,7 @@ def episode_fn(config, trace: bool, change: bool = False):
     static = config
 
     def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
-        config = with_numbers(static, extra["numbers"]) if "numbers" in extra else static
+        config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
         ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
         ps = reset(plant, task.start_q)
@@ -369,8 +373,10 @@ def run_episodes(
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
     # One program per structure: the float settings are data (kmfjax.traced), so a sweep over them
     # compiles once.
-    fn = _compiled_chunk(structure(config), bool(engine.trace), bool(plant_batched), change)
-    extra = {"numbers": {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()},
+    static = structure(config) if engine.traced_numbers else config
+    fn = _compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
+    values = {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
+    extra = {"numbers": values,
              "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
              "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype)}
     outs = []

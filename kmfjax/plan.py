@@ -148,7 +148,8 @@ def plan(cfg) -> Plan:
                    noise_pos=float(cfg.engine.noise_pos), noise_rot=float(cfg.engine.noise_rot),
                    dropout_rate=float(cfg.engine.dropout_rate), dropout_burst=int(cfg.engine.dropout_burst),
                    change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory),
-                   devices=int(cfg.engine.devices), dtype=str(cfg.engine.dtype))
+                   devices=int(cfg.engine.devices), dtype=str(cfg.engine.dtype),
+                   traced_numbers=bool(cfg.engine.traced_numbers))
     _wrap("engine.devices", episode_devices, engine.devices)
     plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
 

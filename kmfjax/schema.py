@@ -158,6 +158,8 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call; ``trace`` w
     noise and marker dropouts (``kmfjax.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
     ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
+    ``traced_numbers``: the controller's float settings as data, one program for every value (default;
+    ``false``: one program per value);
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
     ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles."""
 

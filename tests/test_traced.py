@@ -89,3 +89,14 @@ def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(pl
     for k in ("success", "steps", "explore_steps", "reason"):
         np.testing.assert_array_equal(traced[k], ref[k], err_msg=k)
     np.testing.assert_allclose(traced["final_dist"], ref["final_dist"], rtol=0, atol=1e-5)
+
+
+def test_numbers_compiled_in_as_constants_compile_once_per_value(planar):
+    """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against)."""
+    plant, tasks, S = planar
+    engine = EngineConfig(chunk_size=4, traced_numbers=False)
+    misses = _compiled_chunk.cache_info().misses
+    for sigma in (0.011, 0.012):
+        run_episodes(plant, tasks, dataclasses.replace(CFG, budget=5, sigma=sigma), jax.random.key(0), S=S,
+                     engine=engine)
+    assert _compiled_chunk.cache_info().misses == misses + 2
