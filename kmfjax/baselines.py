@@ -193,7 +193,9 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs):
     s = state.last_b
     was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
     j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
-    J_probe = J.at[:, j_last].set(y / config.probe)
+    # times the reciprocal: what XLA makes of a division by a constant, so that the probe as data
+    # (kmfjax.traced) gives the same bits as the probe compiled in
+    J_probe = J.at[:, j_last].set(y * (1.0 / config.probe))
     ss = jnp.dot(s, s)
     J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
     J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))

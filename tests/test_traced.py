@@ -76,11 +76,12 @@ def test_a_sweep_of_sigma_and_one_of_tau_compile_once(planar):
     assert not np.array_equal(out[("tau", 0.01)]["final_q"], out[("tau", 0.05)]["final_q"])
 
 
-def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(planar):
-    """The same episodes as the program with the numbers as compile-time constants: equal success, steps and
-    reasons; final distances to float rounding."""
+@pytest.mark.parametrize("cfg", [dataclasses.replace(CFG, sigma=0.025, tau=0.04),
+                                 BroydenConfig(budget=25, sigma=0.025, probe=0.04)], ids=["kmf", "broyden"])
+def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(planar, cfg):
+    """The same episodes as the program with the numbers as compile-time constants, bit for bit (measured on
+    the smoke sets of every controller too: docs/architecture.md)."""
     plant, tasks, S = planar
-    cfg = dataclasses.replace(CFG, sigma=0.025, tau=0.04)
     traced = run_episodes(plant, tasks, cfg, jax.random.key(1), S=S, engine=EngineConfig(chunk_size=4))
     const = jax.jit(jax.vmap(episode_fn(cfg, False), in_axes=(None, 0, 0, None, None, None)))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(np.arange(4))
@@ -88,7 +89,8 @@ def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(pl
     ref = jax.device_get(const(plant, tasks, keys, np.asarray(S, np.float32), None, extra))
     for k in ("success", "steps", "explore_steps", "reason"):
         np.testing.assert_array_equal(traced[k], ref[k], err_msg=k)
-    np.testing.assert_allclose(traced["final_dist"], ref["final_dist"], rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(traced["final_dist"], ref["final_dist"])
+    np.testing.assert_array_equal(traced["final_q"], ref["final_q"])
 
 
 def test_numbers_compiled_in_as_constants_compile_once_per_value(planar):
