@@ -201,10 +201,14 @@ def startup_table(episodes: int, sigmas=(0.01, 0.02, 0.03, 0.04)) -> pd.DataFram
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         def timed(label, args, cache):
+            multi = "-m" in args
+            cmd = [*base[:3], *(["-m"] if multi else []), *base[3:], *(a for a in args if a != "-m"),
+                   f"engine.compilation_cache={cache}"]
             t0 = time.perf_counter()
-            subprocess.run([*base, *args, f"engine.compilation_cache={cache}"], check=True, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            rows.append({"run": label, "jobs": len(sigmas) if "-m" in args else 1, "wall_s": time.perf_counter() - t0})
+            done = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            if done.returncode:
+                raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
+            rows.append({"run": label, "jobs": len(sigmas) if multi else 1, "wall_s": time.perf_counter() - t0})
             print(f"  {label}: {rows[-1]['wall_s']:.1f} s", flush=True)
 
         timed("one job, cold cache", [f"hydra.run.dir={tmp}/one"], f"{tmp}/cache1")
