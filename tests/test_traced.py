@@ -93,12 +93,28 @@ def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(pl
     np.testing.assert_array_equal(traced["final_q"], ref["final_q"])
 
 
-def test_numbers_compiled_in_as_constants_compile_once_per_value(planar):
-    """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against)."""
+def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeypatch):
+    """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against).
+    The engine's program requests are recorded (nothing is compiled): two sigmas ask for two programs as
+    constants, for one as data."""
+    from kmfjax import engine as eng
+
     plant, tasks, S = planar
-    engine = EngineConfig(chunk_size=4, traced_numbers=False)
-    misses = _compiled_chunk.cache_info().misses
-    for sigma in (0.011, 0.012):
-        run_episodes(plant, tasks, dataclasses.replace(CFG, budget=5, sigma=sigma), jax.random.key(0), S=S,
-                     engine=engine)
-    assert _compiled_chunk.cache_info().misses == misses + 2
+    asked = []
+
+    class Asked(Exception):
+        pass
+
+    def record(static, *args):
+        asked.append(static)
+        raise Asked
+
+    monkeypatch.setattr(eng, "_compiled_chunk", record)
+    for traced in (False, True):
+        for sigma in (0.011, 0.012):
+            with pytest.raises(Asked):
+                run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma), jax.random.key(0), S=S,
+                             engine=EngineConfig(chunk_size=4, traced_numbers=traced))
+    const, data = asked[:2], asked[2:]
+    assert const[0] != const[1] and const[0].sigma == 0.011  # a program per value, sigma compiled in
+    assert data[0] == data[1] and data[0].sigma is TRACED
