@@ -180,7 +180,7 @@ def _dls_step(J, e, damping, max_step):
     return jnp.clip(b, -max_step, max_step)
 
 
-def _broyden_learn(config: BroydenConfig, state: BaselineState, obs):
+def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
     """Broyden's estimate after the last command, and the probe plan: ``(J, probing, b_probe, probe_index)``.
 
     The first ``m`` steps probe one active actuator each (an inactive one is skipped without a step); a
@@ -201,13 +201,12 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs):
     J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
     j = jnp.clip(state.probe_index, 0, m - 1)
     probing = state.probe_index < m
-    active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
     b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
     return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
 
 
 def _step(config, state: BaselineState, observation, targets, learn, jacobian):
-    """The step both baselines share: ``learn(state, obs) -> (J, probing, b_probe, probe_index)`` (the
+    """The step both baselines share: ``learn(state, obs, active) -> (J, probing, b_probe, probe_index)`` (the
     state's own estimate and probe plan) and ``jacobian(J) -> (6 n, m)``, the Jacobian the damped
     least-squares command uses. Returns ``(state, b (m,), info)``.
 
@@ -219,7 +218,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     targets = targets.astype(dtype)
     finished = state.phase == DONE
     active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
-    J, probing, b_probe, probe_index = learn(state, obs)
+    J, probing, b_probe, probe_index = learn(state, obs, active)
 
     dist = dq_dist(obs, targets)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
@@ -275,14 +274,14 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     return new, b, {"phase": shown, "dist": dist, "done": new.phase == DONE}
 
 
-def _no_learning(state: BaselineState, obs):
+def _no_learning(state: BaselineState, obs, active):
     """DLS learns nothing and never probes."""
     return state.J, jnp.asarray(False), jnp.zeros_like(state.last_b), state.probe_index
 
 
 def broyden_step(config: BroydenConfig, state: BaselineState, observation, targets):
     """One Broyden step (poses only): ``(state, b (m,), info)``."""
-    return _step(config, state, observation, targets, lambda st, obs: _broyden_learn(config, st, obs), lambda J: J)
+    return _step(config, state, observation, targets, lambda st, obs, active: _broyden_learn(config, st, obs, active), lambda J: J)
 
 
 def dls_step(config: DLSConfig, state: BaselineState, observation, targets, joints, model):

@@ -144,12 +144,11 @@ def plan(cfg) -> Plan:
         _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
     if int(sc.change_step) > 0 and float(sc.link_factor) == 1.0:
         _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
-    engine = _wrap("engine", EngineConfig, chunk_size=int(cfg.engine.chunk_size), trace=bool(cfg.engine.trace),
-                   noise_pos=float(cfg.engine.noise_pos), noise_rot=float(cfg.engine.noise_rot),
-                   dropout_rate=float(cfg.engine.dropout_rate), dropout_burst=int(cfg.engine.dropout_burst),
-                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory),
-                   devices=int(cfg.engine.devices), dtype=str(cfg.engine.dtype),
-                   traced_numbers=bool(cfg.engine.traced_numbers))
+    # engine.* is EngineConfig's fields (kmfjax.schema.EngineSchema, typed) less the scenario's two, plus
+    # compilation_cache (a process setting, kept in the plan below).
+    own = {f.name for f in dataclasses.fields(EngineConfig)}
+    engine = _wrap("engine", EngineConfig, **{k: v for k, v in _container(cfg.engine).items() if k in own},
+                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
     _wrap("engine.devices", episode_devices, engine.devices)
     plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
 
@@ -206,7 +205,7 @@ def plan(cfg) -> Plan:
                 engine=engine, task=task, robots=robots_by, models=models, after=after, cells=tuple(cells),
                 paper=None if cfg.paper is None else str(cfg.paper), progress=bool(cfg.progress),
                 compilation_cache=cfg.engine.get("compilation_cache"),
-                config=OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg))
+                config=_container(cfg))
 
 
 def _hashable(value):
