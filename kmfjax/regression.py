@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from .dq import dq_canonical, dq_dist_sq, dq_identity, dq_rel, dq_translation, dqlc, qcanonical, qlog
+from .dq import dq_dist_sq, dq_identity, dq_rel_dqlc_jacobian, dq_translation, dqlc, qcanonical, qlog
 from .dq._safe import as_float, safe_norm, safe_sqrt
 
 __all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "dqreg_command", "command_lift", "robust_weights",
@@ -248,14 +248,20 @@ def _lift(L, u):
     return u if L is None else L @ u
 
 
-def _residual(D: jnp.ndarray, Qs: jnp.ndarray, weights: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
-    """Stacked ``vec8(dq_rel) - identity`` of every point, ``(n * 8,)``.
+def _residual_and_jacobian(D, Qs, weights, u, L=None) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The stacked residual ``r (n * 8,)`` at ``w = L u`` and its Jacobian in ``u``, ``(n * 8, p)``.
 
-    Its squared norm is ``sum_i weights_i dq_dist(D_i, dqlc(Qs_i, w))^2``.
+    ``r = sqrt(weights_i) (vec8(dq_rel(D_i, dqlc(Qs_i, w))) - identity)``, so ``|r|^2`` is
+    ``sum_i weights_i dq_dist(D_i, dqlc(Qs_i, w))^2``. The Jacobian is the closed form of
+    ``dq_rel_dqlc_jacobian`` (``jax.jacrev`` of the same residual had 6x the flops and made the
+    engine step several times slower; ``tests/test_dq_jacobian.py`` compares the two).
     """
     n = Qs.shape[0]
-    rel = dq_canonical(dq_rel(D, dqlc(Qs, jnp.broadcast_to(w, (n, w.shape[0])))))
-    return (jnp.sqrt(weights)[:, None] * (rel - dq_identity(rel.dtype))).reshape(-1)
+    rel, J = dq_rel_dqlc_jacobian(D, Qs, _lift(L, u))  # (n, 8), (n, 8, k)
+    root = jnp.sqrt(weights)[:, None]
+    r = (root * (rel - dq_identity(rel.dtype))).reshape(-1)
+    J = (root[..., None] * J).reshape(n * 8, -1)
+    return r, (J if L is None else J @ L)
 
 
 def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool = False, L=None, lo=None,
@@ -289,10 +295,8 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
     def step(carry, _):
         w, f = carry  # f = total(w), carried from the step before
         pw = point_weights(w)
-        r = _residual(D, Qs, pw, _lift(L, w))
-        # Reverse mode: forward mode (jacfwd) rounded differently at different batch sizes on the
-        # CPU, so an episode's result depended on the batch it ran in.
-        J = jax.jacrev(lambda x: _residual(D, Qs, pw, _lift(L, x)))(w) * mask[None, :]
+        r, J = _residual_and_jacobian(D, Qs, pw, w, L)
+        J = J * mask[None, :]
         A = J.T @ J
         lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)
         A = A + lam * jnp.eye(k, dtype=A.dtype) + jnp.diag(1.0 - mask)

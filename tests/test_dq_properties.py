@@ -40,6 +40,7 @@ KERNELS = {
     "qexp": (kd.qexp, lambda r: (r.normal(size=(N, 4)),), 1e-5),
     "qlog": (kd.qlog, lambda r: (random_quat(r, N),), 1e-5),
     "qpow": (kd.qpow, lambda r: (random_quat(r, N), r.uniform(-2, 2, N)), 1e-5),
+    "qprod": (kd.qprod, lambda r: (random_quat(r, N * 5).reshape(N, 5, 4),), 1e-5),
     "quat_to_matrix": (kd.quat_to_matrix, lambda r: (random_quat(r, N),), 1e-6),
     "quat_from_matrix": (kd.quat_from_matrix, lambda r: (_matrix(r, N)[:, :3, :3],), 1e-6),
     "euler_zyx_to_quat": (kd.euler_zyx_to_quat, lambda r: (_ypr(r, N),), 1e-6),
@@ -69,6 +70,11 @@ KERNELS = {
     "dqlc": (
         kd.dqlc,
         lambda r: (near_identity_pose(r, N * 4, 0.5, 0.1).reshape(N, 4, 8), r.uniform(-2, 2, (N, 4))),
+        1e-5,
+    ),
+    "dq_rel_dqlc_jacobian": (
+        kd.dq_rel_dqlc_jacobian,
+        lambda r: (random_pose(r, N), near_identity_pose(r, N * 4, 0.5, 0.1).reshape(N, 4, 8), r.uniform(-2, 2, (N, 4))),
         1e-5,
     ),
 }

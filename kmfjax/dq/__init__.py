@@ -18,8 +18,9 @@ from ._dual import (
     dq_to_pose,
     dq_translation,
 )
+from ._jacobian import dq_rel_dqlc_jacobian
 from ._metric import dq_canonical, dq_dist, dq_dist_sq, dq_rel, dqlc
-from ._quat import qcanonical, qconj, qexp, qlog, qmul, qnorm, qnormalize, qpow
+from ._quat import qcanonical, qconj, qexp, qlog, qmul, qnorm, qnormalize, qpow, qprod
 from ._rotation import euler_zyx_to_quat, quat_from_matrix, quat_to_euler_zyx, quat_to_matrix
 from ._screw import dq_exp, dq_log, dq_pow, sclerp, sclerp_decoupled
 
@@ -32,6 +33,7 @@ __all__ = [
     "qexp",
     "qlog",
     "qpow",
+    "qprod",
     "quat_to_matrix",
     "quat_from_matrix",
     "euler_zyx_to_quat",
@@ -56,4 +58,5 @@ __all__ = [
     "dq_dist",
     "dq_dist_sq",
     "dqlc",
+    "dq_rel_dqlc_jacobian",
 ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ._dual import _pure, _split, dq_identity, dq_translation
-from ._quat import qcanonical, qconj, qmul, qnormalize, qpow
+from ._quat import qcanonical, qconj, qmul, qnormalize, qpow, qprod
 from ._safe import as_float, safe_sqrt
 
 
@@ -53,7 +53,7 @@ def dqlc(Q: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
     """Dual-quaternion linear combination (Eqs. 15-16).
 
     ``prod_i r_i^{w_i} + eps/2 (sum_i w_i t_i) prod_i r_i^{w_i}`` with the
-    product taken in index order (``r_1^{w_1} r_2^{w_2} ...``).
+    product taken in index order (``r_1^{w_1} r_2^{w_2} ...``, as a tree: ``qprod``).
     ``Q: (..., k, 8)`` unit DQs, ``w: (..., k)`` -> ``(..., 8)``.
     Each rotation is first taken with a non-negative scalar part (the
     shorter of ``r_i``, ``-r_i``), so the result does not depend on the
@@ -65,9 +65,6 @@ def dqlc(Q: jnp.ndarray, w: jnp.ndarray) -> jnp.ndarray:
     r = qcanonical(Q[..., :4])
     t = dq_translation(Q)  # (..., k, 3), sign invariant
     rw = qpow(r, w)  # (..., k, 4)
-    k = Q.shape[-2]
-    rot = rw[..., 0, :]
-    for i in range(1, k):
-        rot = qmul(rot, rw[..., i, :])
+    rot = qprod(rw)
     trans = jnp.sum(w[..., None] * t, axis=-2)
     return jnp.concatenate([rot, 0.5 * qmul(_pure(trans), rot)], axis=-1)

@@ -27,6 +27,22 @@ def qmul(p: jnp.ndarray, q: jnp.ndarray) -> jnp.ndarray:
     )
 
 
+def qprod(q: jnp.ndarray) -> jnp.ndarray:
+    """Ordered product ``q_1 q_2 ... q_k`` over axis -2. ``(..., k, 4)`` -> ``(..., 4)``.
+
+    Multiplied as a balanced tree, pairs of neighbours at once (associativity keeps the order):
+    ``ceil(log2 k)`` vectorised products instead of ``k - 1`` in a chain, so the compiled graph
+    is several times smaller; the rounding differs from the chain's by a few ulps.
+    """
+    q = as_float(q)
+    while q.shape[-2] > 1:
+        if q.shape[-2] % 2:
+            one = jnp.zeros_like(q[..., :1, :]).at[..., 0].set(1.0)
+            q = jnp.concatenate([q, one], axis=-2)
+        q = qmul(q[..., 0::2, :], q[..., 1::2, :])
+    return q[..., 0, :]
+
+
 def qconj(q: jnp.ndarray) -> jnp.ndarray:
     """Conjugate ``s - v`` (Eq. 2). ``(..., 4)`` -> ``(..., 4)``."""
     q = as_float(q)
