@@ -191,10 +191,12 @@ def robustness_run(chunk: int, episodes: int = 1000, extra=()) -> tuple[float, f
 def startup_table(episodes: int, sigmas=(0.01, 0.02, 0.03, 0.04)) -> pd.DataFrame:
     """Wall times of whole ``kmfjax experiment=robustness episodes=<episodes>`` processes, side by side:
 
-    one job with an empty compilation cache (cold) and again with the cache it left (warm); and a
-    ``len(sigmas)``-job sweep of ``sigma`` (``-m``, the jobs in one process), cold, with the float settings
-    as data (``engine.traced_numbers=true``, one program for every sigma) and compiled in as constants
-    (``false``, one program per value). Ratio: the sweep's time over the cold single job's.
+    one job with an empty compilation cache (cold) and again with the cache and stored programs it
+    left (warm: ``kmfjax.program_store``, no tracing); the same pair with the stored programs off
+    (``engine.programs=false``: the XLA cache alone, so a warm start traces the programs to look them
+    up); and a ``len(sigmas)``-job sweep of ``sigma`` (``-m``, the jobs in one process), cold, with the
+    float settings as data (``engine.traced_numbers=true``, one program for every sigma) and compiled
+    in as constants (``false``, one program per value). Ratio: each time over the cold single job's.
     """
     base = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", f"episodes={episodes}", "progress=false"]
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
@@ -212,7 +214,10 @@ def startup_table(episodes: int, sigmas=(0.01, 0.02, 0.03, 0.04)) -> pd.DataFram
             print(f"  {label}: {rows[-1]['wall_s']:.1f} s", flush=True)
 
         timed("one job, cold cache", [f"hydra.run.dir={tmp}/one"], f"{tmp}/cache1")
-        timed("one job, warm cache", [f"hydra.run.dir={tmp}/one_again"], f"{tmp}/cache1")
+        timed("one job, warm cache + stored programs", [f"hydra.run.dir={tmp}/one_again"], f"{tmp}/cache1")
+        off = ["engine.programs=false"]
+        timed("one job, cold cache, programs off", [*off, f"hydra.run.dir={tmp}/off"], f"{tmp}/cache4")
+        timed("one job, warm cache, programs off", [*off, f"hydra.run.dir={tmp}/off_again"], f"{tmp}/cache4")
         sweep = ["-m", "sigma=" + ",".join(str(x) for x in sigmas)]
         timed("sigma sweep, cold, traced numbers", [*sweep, f"hydra.sweep.dir={tmp}/sweep_traced"], f"{tmp}/cache2")
         timed("sigma sweep, cold, numbers as constants",
@@ -240,7 +245,8 @@ def main(argv=None):
                     "ratio of their per-step costs; 'kmf+controller.k=12' adds overrides")
     ap.add_argument("--startup", type=int, metavar="EPISODES",
                     help="only the start-up table: whole kmfjax processes of a robustness run of EPISODES episodes, "
-                         "cold and warm, and a 4-job sigma sweep with traced numbers and with constants")
+                         "cold and warm, with and without stored programs, and a 4-job sigma sweep with traced "
+                         "numbers and with constants")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
     if args.startup:

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import program_store
 from .dq import dq_dist
 from .episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from .plant import Plant, actuate, joint_positions, observe, reset
@@ -410,7 +411,11 @@ def run_episodes(
                 ex["change_step"] = jnp.int32(engine.change_step)
                 ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
             pl = take(plant) if plant_batched else put(plant)
-            return fn(pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
+            args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
+            if D == 1:  # a stored program, when there is one, neither traces nor compiles
+                return program_store.call("episodes", (static, bool(engine.trace), bool(plant_batched), change),
+                                          fn, args)
+            return fn(*args)
 
         if D == 1:
             pending = [dispatch(0)]

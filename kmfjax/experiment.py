@@ -48,7 +48,7 @@ from pathlib import Path
 import jax
 from omegaconf import OmegaConf
 
-from . import report
+from . import program_store, report
 from .cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
 from .jax_settings import arithmetic, use_compilation_cache
 from .plan import Cell, Plan, TaskSettings, plan
@@ -107,13 +107,14 @@ def _run(p: Plan, out: Path) -> dict:
             return json.loads((out / "summary.json").read_text())
         store.forget()
     (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(dict(p.config))))
-    use_compilation_cache(p.compilation_cache)
+    cache = use_compilation_cache(p.compilation_cache)
+    programs = Path(cache) / "programs" if cache and p.programs else None
     key = jax.random.key(p.seed)
     done = store.done_episodes
     log.info("%s: %d cell(s) x %d episodes in chunks of %d, controller %s, robot %s, plant %s, on %s -> %s%s",
              p.experiment, len(p.cells), E, size, p.label, p.robot_name, p.plant.mode,
              jax.default_backend(), out, f" (resuming: {done} episodes already done)" if done else "")
-    with arithmetic(p.engine.dtype), _progress_bar(len(p.cells) * E, p.progress) as bar:
+    with program_store.using(programs), arithmetic(p.engine.dtype), _progress_bar(len(p.cells) * E, p.progress) as bar:
         bar.update(done)
         for cell in p.cells:
             pending = store.pending(cell.index)

@@ -83,6 +83,7 @@ class Plan:
     paper: str | None = None
     progress: bool = True
     compilation_cache: str | None = None
+    programs: bool = True
     config: Mapping[str, typing.Any] = dataclasses.field(default_factory=dict)
 
     @property
@@ -145,7 +146,7 @@ def plan(cfg) -> Plan:
     if int(sc.change_step) > 0 and float(sc.link_factor) == 1.0:
         _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
     # engine.* is EngineConfig's fields (kmfjax.schema.EngineSchema, typed) less the scenario's two, plus
-    # compilation_cache (a process setting, kept in the plan below).
+    # compilation_cache and programs (process settings, kept in the plan below).
     own = {f.name for f in dataclasses.fields(EngineConfig)}
     engine = _wrap("engine", EngineConfig, **{k: v for k, v in _container(cfg.engine).items() if k in own},
                    change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
@@ -204,7 +205,7 @@ def plan(cfg) -> Plan:
                 episodes=int(cfg.episodes), controller=controller, label=controller_label(cfg), plant=plant_cfg,
                 engine=engine, task=task, robots=robots_by, models=models, after=after, cells=tuple(cells),
                 paper=None if cfg.paper is None else str(cfg.paper), progress=bool(cfg.progress),
-                compilation_cache=cfg.engine.get("compilation_cache"),
+                compilation_cache=cfg.engine.get("compilation_cache"), programs=bool(cfg.engine.get("programs", True)),
                 config=_container(cfg))
 
 

@@ -4,7 +4,7 @@ Layout of ``out_dir`` while a run is in progress:
 
 - ``manifest.json``: the run's fingerprint (a hash of the resolved config,
   less the keys that cannot change a result: ``progress``,
-  ``engine.devices`` and ``engine.compilation_cache``), the chunk plan (cell, first and last episode of every
+  ``engine.devices``, ``engine.compilation_cache`` and ``engine.programs``), the chunk plan (cell, first and last episode of every
   chunk) and one record per finished chunk (``wall_s``, the ``attempt`` that
   computed it, and the SHA-256 of each of its files). Rewritten atomically after every chunk;
 - ``chunks/c<cell>_e<first>.parquet`` (episodes) and, with tracing,
@@ -50,7 +50,7 @@ __all__ = ["Chunk", "RunStore", "atomic_write", "file_sha256", "fingerprint_conf
 FORMAT = 1
 log = logging.getLogger("kmfjax")
 # Keys that cannot change any episode's result (device count: tests/test_sharding.py).
-IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache")
+IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache", "engine.programs")
 
 
 SUMMARY, EPISODES, LOCK = "summary.json", "episodes.parquet", "run.lock"

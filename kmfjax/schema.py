@@ -151,9 +151,10 @@ class TaskSchema:
 
 
 #: ``kmfjax.engine.EngineConfig`` (less ``change_step`` and ``reset_memory``, which come from the
-#: scenario) plus ``compilation_cache``.
+#: scenario) plus ``compilation_cache`` and ``programs``.
 EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "reset_memory"),
-                          extra=[("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla"))])
+                          extra=[("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla")),
+                                 ("programs", bool, field(default=True))])
 EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; the tracker's
     noise and marker dropouts (``kmfjax.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
@@ -161,7 +162,9 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call; ``trace`` w
     ``traced_numbers``: the controller's float settings as data, one program for every value (default;
     ``false``: one program per value);
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
-    ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles."""
+    ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles;
+    ``programs``: also keep the episode programs themselves in its ``programs/`` folder
+    (``kmfjax.program_store``), so that a warm start does not trace them either (``false``: off)."""
 
 
 @dataclasses.dataclass

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import program_store
 from .dq import dq_dist
 from .plant import Plant, poses_at
 
@@ -124,7 +125,10 @@ def random_tasks(
     # first_index (a program vmapped over another batch size may round the poses differently).
     first, end = int(first_index), int(first_index) + int(n)
     lo_block = first // TASK_BLOCK * TASK_BLOCK
-    blocks = [_draw(plant, key, s + jnp.arange(TASK_BLOCK), lo, hi, start, jnp.float32(min_dist), int(candidates))
+    c = int(candidates)
+    draw = lambda *args: _draw(*args, c)  # noqa: E731  (a stored program, when there is one: kmfjax.program_store)
+    blocks = [program_store.call("targets", ("random_tasks", c), draw,
+                                 (plant, key, s + jnp.arange(TASK_BLOCK), lo, hi, start, jnp.float32(min_dist)))
               for s in range(lo_block, end, TASK_BLOCK)]
     both = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *blocks) if len(blocks) > 1 else blocks[0]
     return jax.tree_util.tree_map(lambda x: x[first - lo_block:end - lo_block], both)
