@@ -1,9 +1,12 @@
-"""Compiled episode programs kept on disk, so that a warm start neither traces nor compiles.
+"""Compiled episode programs kept on disk, so that a warm start does not trace them.
 
 XLA's persistent compilation cache (``engine.compilation_cache``) keeps compiled programs, but a
-process must still trace and lower the episode program to find its entry: on the 2-core CPU that
-is about 5 s of every warm start. This store keeps the compiled executable itself
-(``jax.experimental.serialize_executable``) and loads it on the next start without tracing.
+process must still trace and lower the episode program in Python to find its entry: on the 2-core
+CPU that was most of a warm start. This store keeps the program itself, exported with
+``jax.export`` (its StableHLO, serialised), and on the next start loads it and hands it to XLA,
+which finds the compiled executable in its cache: no Python tracing at all.
+(``jax.experimental.serialize_executable``, which would skip XLA's cache lookup as well, crashed
+the process when a loaded CPU executable ran, with jaxlib 0.10.2.)
 
 An entry is keyed by a SHA-256 of everything that can change the program (``entry_meta``):
 
@@ -18,7 +21,7 @@ A different key is simply a miss: the program is traced and compiled as usual an
 its own key. An entry that cannot be read or loaded (truncated, from a jaxlib that cannot load it)
 is reported with a warning, removed and compiled again. Entries not used for ``MAX_AGE_DAYS`` are
 removed when another is written, and at most ``MAX_ENTRIES`` are kept (the least recently used
-go first). Loading an executable runs code from the file: point the store only at a folder you
+go first). An entry is read with ``pickle``, which can run code: point the store only at a folder you
 trust (it lives beside the compilation cache, under your home by default).
 
 ``use(folder)`` turns it on for this process and ``use(None)`` off; ``using(folder)`` for a ``with``

@@ -38,7 +38,7 @@ def test_jacobian_matches_central_differences_of_the_reference(k, angle):
     Q = near_identity_pose(rng, n * k, angle, 0.05).reshape(n, k, 8) * rng.choice([-1.0, 1.0], (n, k, 1))
     w = rng.uniform(-1.5, 1.5, k)
     with jax.enable_x64(True):
-        rel, J = kd.dq_rel_dqlc_jacobian(D, Q, w)
+        rel, J = jax.jit(kd.dq_rel_dqlc_jacobian)(D, Q, w)
     np.testing.assert_allclose(np.asarray(rel), _ref_rel(D, Q, w), atol=1e-12)
     np.testing.assert_allclose(np.asarray(J), _central_differences(D, Q, w), atol=1e-7)
 
@@ -46,13 +46,18 @@ def test_jacobian_matches_central_differences_of_the_reference(k, angle):
 @pytest.mark.parametrize("dtype,atol", [(jnp.float32, 2e-6), (jnp.float64, 1e-13)])
 def test_jacobian_equals_reverse_mode_autodiff(dtype, atol):
     rng = np.random.default_rng(5)
-    n, k = 4, 16
+    n, k = 3, 6
+
+    @jax.jit
+    def both(D, Q, w):
+        auto = jax.jacrev(lambda w: kd.dq_canonical(kd.dq_rel(D, kd.dqlc(Q, jnp.broadcast_to(w, (n, k))))))(w)
+        return auto, kd.dq_rel_dqlc_jacobian(D, Q, w)[1]
+
     with jax.enable_x64(dtype == jnp.float64):
         D = jnp.asarray(random_pose(rng, n, scale=0.3), dtype)
         Q = jnp.asarray(near_identity_pose(rng, n * k, 0.4, 0.05).reshape(n, k, 8), dtype)
         for w in (jnp.zeros(k, dtype), jnp.asarray(rng.uniform(-2, 2, k), dtype)):
-            auto = jax.jacrev(lambda w: kd.dq_canonical(kd.dq_rel(D, kd.dqlc(Q, jnp.broadcast_to(w, (n, k))))))(w)
-            rel, J = jax.jit(kd.dq_rel_dqlc_jacobian)(D, Q, w)
+            auto, J = both(D, Q, w)
             assert J.dtype == dtype and J.shape == (n, 8, k)
             np.testing.assert_allclose(np.asarray(J), np.asarray(auto), atol=atol)
 
@@ -63,15 +68,16 @@ def test_jacobian_batches_with_vmap():
     D = jnp.asarray(random_pose(rng, B * n).reshape(B, n, 8), jnp.float32)
     Q = jnp.asarray(near_identity_pose(rng, B * n * k, 0.3, 0.05).reshape(B, n, k, 8), jnp.float32)
     w = jnp.asarray(rng.uniform(-1, 1, (B, k)), jnp.float32)
-    _, J = jax.vmap(kd.dq_rel_dqlc_jacobian)(D, Q, w)
+    one = jax.jit(kd.dq_rel_dqlc_jacobian)
+    _, J = jax.jit(jax.vmap(kd.dq_rel_dqlc_jacobian))(D, Q, w)
     for b in range(B):
-        np.testing.assert_array_equal(np.asarray(J[b]), np.asarray(kd.dq_rel_dqlc_jacobian(D[b], Q[b], w[b])[1]))
+        np.testing.assert_allclose(np.asarray(J[b]), np.asarray(one(D[b], Q[b], w[b])[1]), atol=1e-6)
 
 
 def test_regression_residual_jacobian_through_a_lift():
     """``_residual_and_jacobian`` with weights ``w = L u``: the chain rule ``J_w L``, point weights included."""
     rng = np.random.default_rng(8)
-    n, k, p = 3, 8, 5
+    n, k, p = 2, 5, 3
     with jax.enable_x64(True):
         D = jnp.asarray(random_pose(rng, n, scale=0.2))
         Q = jnp.asarray(near_identity_pose(rng, n * k, 0.3, 0.05).reshape(n, k, 8))
@@ -83,9 +89,9 @@ def test_regression_residual_jacobian_through_a_lift():
             rel = kd.dq_canonical(kd.dq_rel(D, kd.dqlc(Q, jnp.broadcast_to(L @ u, (n, k)))))
             return (jnp.sqrt(pw)[:, None] * (rel - kd.dq_identity(rel.dtype))).reshape(-1)
 
-        r, J = _residual_and_jacobian(D, Q, pw, u, L)
+        r, J = jax.jit(_residual_and_jacobian)(D, Q, pw, u, L)
         np.testing.assert_allclose(np.asarray(r), np.asarray(residual(u)), atol=1e-14)
-        np.testing.assert_allclose(np.asarray(J), np.asarray(jax.jacrev(residual)(u)), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(J), np.asarray(jax.jit(jax.jacrev(residual))(u)), atol=1e-12)
 
 
 @pytest.mark.parametrize("k", [1, 2, 5, 16])

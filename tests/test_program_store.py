@@ -185,7 +185,7 @@ def test_episodes_through_a_stored_program_are_the_same_bits(store):
     with program_store.using(None):
         tasks = random_tasks(plant, jax.random.key(3), 4, -0.6, 0.6)
     S = oracle_assignment(robot, plant)
-    cfg, engine = KMFConfig(budget=40), EngineConfig(chunk_size=4)
+    cfg, engine = KMFConfig(budget=25), EngineConfig(chunk_size=4)  # test_traced's program (one XLA cache entry)
 
     def run():
         return run_episodes(plant, tasks, cfg, jax.random.key(0), S=S, engine=engine)
