@@ -18,7 +18,8 @@ An entry is keyed by a SHA-256 of everything that can change the program (``entr
   controller defined outside the package, so that a code change is a different key.
 
 A different key is simply a miss: the program is traced and compiled as usual and stored under
-its own key. An entry that cannot be read or loaded (truncated, from a jaxlib that cannot load it)
+its own key. A program that ``jax.export`` refuses (a custom call it does not guarantee, say) runs
+as the plain jitted function, and a ``<key>.unexportable`` note keeps later starts from trying again. An entry that cannot be read or loaded (truncated, from a jaxlib that cannot load it)
 is reported with a warning, removed and compiled again. Entries not used for ``MAX_AGE_DAYS`` are
 removed when another is written, and at most ``MAX_ENTRIES`` are kept (the least recently used
 go first). An entry is read with ``pickle``, which can run code: point the store only at a folder you
@@ -257,6 +258,9 @@ def _prune(keep: Path) -> None:
                     q.unlink()
                 except OSError:
                     pass
+    for note in _folder.glob("*.unexportable"):  # tried again after a while (a newer jax may export it)
+        if note.stat().st_mtime < old:
+            note.unlink(missing_ok=True)
 
 
 def _store(path: Path, meta: dict, exported, out_tree) -> None:
@@ -314,7 +318,9 @@ def call(name: str, static, jitted, args):
     program = _loaded.get(digest)
     if program is None:
         path = _folder / f"{digest}.program"
-        if path.is_file():
+        if path.with_suffix(".unexportable").is_file():  # an earlier start could not export it
+            _loaded[digest] = program = jitted
+        elif path.is_file():
             program = _load(path, meta)
             if program is not None:
                 stats["hit"] += 1
@@ -324,6 +330,8 @@ def call(name: str, static, jitted, args):
                 exported, out_tree = _export(jitted, args)
             except Exception as e:  # e.g. a custom call that jax.export does not allow
                 log.info("program %s not stored (%s: %s)", name, type(e).__name__, e)
+                # Remembered, so that later starts do not trace it twice (once to try).
+                path.with_suffix(".unexportable").write_text(f"{type(e).__name__}: {e}\n")
                 _loaded[digest] = program = jitted
                 return jitted(*args)
             _store(path, meta, exported, out_tree)

@@ -124,6 +124,21 @@ def test_a_damaged_entry_is_refused_and_replaced(store, damage):
     assert program_store.stats["hit"] == 1
 
 
+def test_a_program_that_cannot_be_exported_runs_jitted_and_is_not_tried_again(store, monkeypatch):
+    tries = []
+
+    def refuse(jitted, args):
+        tries.append(1)
+        raise ValueError("a custom call that jax.export does not allow")
+
+    monkeypatch.setattr(program_store, "_export", refuse)
+    _same(_call(), _fn(Static())(*ARGS))
+    assert len(list(store.glob("*.unexportable"))) == 1 and not list(store.glob("*.program"))
+    _forget()
+    _same(_call(), _fn(Static())(*ARGS))
+    assert len(tries) == 1
+
+
 def test_static_data_without_a_stable_description_is_not_stored(store):
     class Opaque:  # its repr is an address
         pass
