@@ -63,6 +63,8 @@ MAX_ENTRIES = 64
 
 _folder: Path | None = None
 _loaded: dict[str, object] = {}
+#: In ``_loaded``: a program ``jax.export`` refused, run as the caller's own function.
+_UNEXPORTABLE = object()
 #: ``hit``: loaded from disk; ``miss``: compiled (and stored); ``reject``: an entry that could not be used.
 stats = {"hit": 0, "miss": 0, "reject": 0}
 
@@ -104,14 +106,6 @@ def folder() -> Path | None:
     return _folder
 
 
-def _hash_files(paths) -> str:
-    h = hashlib.sha256()
-    for path in paths:
-        h.update(str(path.name).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
-
-
 def tree_hash(root: Path) -> str:
     """SHA-256 of every ``.py`` file under ``root`` (relative path and contents), sorted by path."""
     root = Path(root)
@@ -135,7 +129,7 @@ def _module_source(obj) -> str | None:
     if name.split(".")[0] == "kmfjax":
         return None
     file = getattr(sys.modules.get(name), "__file__", None)
-    return _hash_files([Path(file)]) if file and Path(file).is_file() else f"unhashable:{name}"
+    return hashlib.sha256(Path(file).read_bytes()).hexdigest() if file and Path(file).is_file() else f"unhashable:{name}"
 
 
 def _version(dist: str) -> str:
@@ -143,10 +137,6 @@ def _version(dist: str) -> str:
         return version(dist)
     except PackageNotFoundError:
         return "absent"
-
-
-def _leaf(x) -> str:
-    return str(jax.typeof(x))
 
 
 class Unkeyable(TypeError):
@@ -199,7 +189,7 @@ def entry_meta(name: str, static, args) -> dict:
         "static": _canonical(static),
         "static_source": _module_source(static),
         "treedef": hashlib.sha256(_tree_key(treedef).encode()).hexdigest(),
-        "avals": [_leaf(x) for x in leaves],
+        "avals": [str(jax.typeof(x)) for x in leaves],
         "platform": devices[0].platform,
         "device_kind": getattr(devices[0], "device_kind", ""),
         "devices": len(devices),
@@ -215,15 +205,20 @@ def _digest(meta: dict) -> str:
     return hashlib.sha256(json.dumps(meta, sort_keys=True).encode()).hexdigest()[:40]
 
 
+def _remove(path: Path) -> None:
+    """An entry's files (``.program`` and its ``.json``), as far as they can be removed."""
+    for p in (path, path.with_suffix(".json")):
+        try:
+            p.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
 def _reject(path: Path, why) -> None:
     stats["reject"] += 1
     warnings.warn(f"kmfjax: the stored program {path.name} cannot be used ({why}); compiling it again",
                   RuntimeWarning, stacklevel=4)
-    for p in (path, path.with_suffix(".json")):
-        try:
-            p.unlink()
-        except OSError:
-            pass
+    _remove(path)
 
 
 def _load(path: Path, meta: dict):
@@ -253,11 +248,7 @@ def _prune(keep: Path) -> None:
     old = time.time() - MAX_AGE_DAYS * 86400
     for i, p in enumerate(entries):
         if p != keep and (i >= MAX_ENTRIES or p.stat().st_mtime < old):
-            for q in (p, p.with_suffix(".json")):
-                try:
-                    q.unlink()
-                except OSError:
-                    pass
+            _remove(p)
     for note in _folder.glob("*.unexportable"):  # tried again after a while (a newer jax may export it)
         if note.stat().st_mtime < old:
             note.unlink(missing_ok=True)
@@ -319,7 +310,7 @@ def call(name: str, static, jitted, args):
     if program is None:
         path = _folder / f"{digest}.program"
         if path.with_suffix(".unexportable").is_file():  # an earlier start could not export it
-            _loaded[digest] = program = jitted
+            program = _UNEXPORTABLE
         elif path.is_file():
             program = _load(path, meta)
             if program is not None:
@@ -332,11 +323,11 @@ def call(name: str, static, jitted, args):
                 log.info("program %s not stored (%s: %s)", name, type(e).__name__, e)
                 # Remembered, so that later starts do not trace it twice (once to try).
                 path.with_suffix(".unexportable").write_text(f"{type(e).__name__}: {e}\n")
-                _loaded[digest] = program = jitted
+                _loaded[digest] = _UNEXPORTABLE
                 return jitted(*args)
             _store(path, meta, exported, out_tree)
             program = _Program(jax.jit(exported.call), out_tree)
         _loaded[digest] = program
-    if program is jitted:
+    if program is _UNEXPORTABLE:  # the caller's function of this call (it may be a new closure each time)
         return jitted(*args)
     return program(jax.tree_util.tree_leaves(args))

@@ -55,8 +55,8 @@ def dq_rel_dqlc_jacobian(D: jnp.ndarray, Q: jnp.ndarray, w: jnp.ndarray) -> tupl
     dq = qmul(q[..., None, :], v)  # (..., k, 4)
     dr = (dq - r[..., None, :] * jnp.sum(r[..., None, :] * dq, axis=-1, keepdims=True)) / nq[..., None, :]
 
-    t = jnp.sum(w[..., None] * dq_translation(Q), axis=-2) - dq_translation(D)  # (..., 3)
-    dt = dq_translation(Q)  # (..., k, 3)
+    dt = dq_translation(Q)  # (..., k, 3): dt / dw_j
+    t = jnp.sum(w[..., None] * dt, axis=-2) - dq_translation(D)  # (..., 3)
     ddual = 0.5 * (qmul(_pure(dt), r[..., None, :]) + qmul(_pure(t)[..., None, :], dr))
     J = sign[..., None, :] * jnp.concatenate([dr, ddual], axis=-1)  # (..., k, 8)
     return rel, jnp.swapaxes(J, -1, -2)
