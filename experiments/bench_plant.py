@@ -169,12 +169,12 @@ def scenario_table(names, settle_steps: int = 200, horizon: int = 40, step: floa
         over = float(max(np.max(frac) - 1.0, 0.0))
         zeta = 1.0 if over <= 1e-3 else float(-np.log(over) / np.sqrt(np.pi**2 + np.log(over) ** 2))
         pc = p.plant
-        dt = float(plant.model.opt.timestep) * plant.substeps
+        dt = float(plant.model.opt.timestep) * int(plant.substeps)
         kp = float(plant.model.actuator_gainprm[0, 0]) if pc.mode != "kinematic" else float("nan")
         damping = float(plant.model.dof_damping[0])
-        rows.append({"scenario": name, "kp": kp, "damping": damping, "substeps": plant.substeps, "dt": dt, "sag_rad": sag, "tip_mm": tip, "first_step": first, "settle_steps": settle_at,
+        rows.append({"scenario": name, "kp": kp, "damping": damping, "substeps": int(plant.substeps), "dt": dt, "sag_rad": sag, "tip_mm": tip, "first_step": first, "settle_steps": settle_at,
                      "overshoot": over, "zeta": zeta})
-        print(f"{name:<14.14}{pc.mode:<10}{kp:>8.3g}{damping:>9.3g}{plant.substeps:>5}{dt:>7.3f}{sag:>9.2g}{tip:>8.2f}"
+        print(f"{name:<14.14}{pc.mode:<10}{kp:>8.3g}{damping:>9.3g}{int(plant.substeps):>5}{dt:>7.3f}{sag:>9.2g}{tip:>8.2f}"
               f"{first:>9.2f}{settle_at:>7}{over:>10.2f}{zeta:>6.2f}", flush=True)
     return rows
 

@@ -12,7 +12,7 @@ Modes (``PlantConfig.mode``):
   Robotics Toolbox): joint positions = commanded positions clipped to the
   joint ranges; ``mjx.kinematics`` gives the site poses.
 - ``"dynamic"``: MJX position servos track the commanded positions for
-  ``substeps`` physics steps (``lax.scan`` over ``mjx.step``); gravity,
+  ``substeps`` physics steps (a ``lax.fori_loop`` over ``mjx.step``); gravity,
   damping, friction loss, armature and the servo gain are configurable.
 - ``"pulse"``: the paper's Eq. 18 in torque mode: ``b`` is a torque
   magnitude, applied as ``+b`` for the first half of the substeps and ``-b``
@@ -100,7 +100,9 @@ class Plant:
       qpos_adr: ``(m,)`` qpos address of each actuated joint.
       joint_range: ``(m, 2)`` command limits (``+-inf`` where unlimited).
       enabled: ``(m,)`` 1.0 for joints that move, 0.0 for frozen ones.
-      mode, substeps: static settings.
+      substeps: ``()`` int32, physics steps per controller step: data, so that plants that
+        differ only in it (the gravity and soft_servo scenarios, say) share one compiled program.
+      mode: static setting.
     """
 
     model: mjx.Model
@@ -108,8 +110,8 @@ class Plant:
     qpos_adr: jax.Array
     joint_range: jax.Array
     enabled: jax.Array
+    substeps: jax.Array
     mode: str = dataclasses.field(metadata=dict(static=True), default="kinematic")
-    substeps: int = dataclasses.field(metadata=dict(static=True), default=PlantConfig.substeps)
 
     @property
     def n_points(self) -> int:
@@ -172,8 +174,8 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
         qpos_adr=jnp.asarray(robot.qpos_adr, dtype=jnp.int32),
         joint_range=jnp.asarray(jr, dtype=jnp.float32),
         enabled=jnp.asarray(enabled),
+        substeps=jnp.asarray(int(config.substeps), dtype=jnp.int32),
         mode=config.mode,
-        substeps=int(config.substeps),
     )
 
 
@@ -225,13 +227,13 @@ def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
     b = jnp.asarray(b, state.command.dtype) * plant.enabled.astype(state.command.dtype)
     data = state.data
     if plant.mode == "pulse":
-        half = plant.substeps // 2 if plant.substeps > 1 else 1
-        sign = jnp.where(jnp.arange(plant.substeps) < half, 1.0, -1.0)
+        half = jnp.maximum(plant.substeps // 2, 1)
 
-        def pulse(d, s):
-            return mjx.step(plant.model, d.replace(ctrl=(s * b).astype(d.ctrl.dtype))), None
+        def pulse(i, d):
+            s = jnp.where(i < half, 1.0, -1.0)
+            return mjx.step(plant.model, d.replace(ctrl=(s * b).astype(d.ctrl.dtype)))
 
-        data, _ = jax.lax.scan(pulse, data, sign)
+        data = jax.lax.fori_loop(0, plant.substeps, pulse, data)
         data = data.replace(ctrl=jnp.zeros_like(data.ctrl))
         return PlantState(data=data, command=state.command + b)
     command = jnp.clip(state.command + b, plant.joint_range[:, 0], plant.joint_range[:, 1])
@@ -239,10 +241,7 @@ def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
         return PlantState(data=_kinematics(plant, data, command), command=command)
     data = data.replace(ctrl=command.astype(data.ctrl.dtype))
 
-    def physics(d, _):
-        return mjx.step(plant.model, d), None
-
-    data, _ = jax.lax.scan(physics, data, None, length=plant.substeps)
+    data = jax.lax.fori_loop(0, plant.substeps, lambda _, d: mjx.step(plant.model, d), data)
     # Site poses of the final state (mjx.step leaves them at the pre-step positions).
     data = mjx.kinematics(plant.model, data)
     return PlantState(data=data, command=command)

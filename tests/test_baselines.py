@@ -26,7 +26,8 @@ SCENARIOS = sorted(p.stem for p in (conf_dir() / "scenario").glob("*.yaml"))
 # (controller, plant mode) compiles once and the DLS oracle test reuses it.
 BASE = ["experiment=compare", "episodes=2", "engine.chunk_size=2", "progress=false"]
 # The default suite smokes every scenario whose programs are shared (the kinematic plant with
-# noise, dropouts or joint limits as data; the dynamic plant of gravity and soft_servo); the
+# noise or dropouts as data; one dynamic program for gravity, joint_limits and soft_servo, whose
+# substeps, gains and limits are data); the
 # scenarios that each compile a program of their own (about 30 s apiece on 2 cores) are slow.
 OWN_PROGRAM = ("friction", "link_change", "link_change_mid")
 SHARED = [s for s in SCENARIOS if s not in OWN_PROGRAM]

@@ -90,6 +90,23 @@ def test_dynamic_settings_change_the_plant(c9):
     assert np.abs(np.asarray(qg) - 0.4).max() > 1e-4  # a soft servo sags under gravity
 
 
+def test_substeps_are_data_one_program_for_every_count():
+    robot = robots.make("planar2")
+    plants = {k: make_plant(robot, PlantConfig(mode="dynamic", substeps=k)) for k in (1, 3, 10)}
+    step = jax.jit(actuate)
+    b = jnp.array([0.3, -0.2])
+    out = {k: step(p, reset(p), b) for k, p in plants.items()}
+    assert step._cache_size() == 1  # one compiled program for 1, 3 and 10 substeps
+    # 3 substeps are 3 single substeps under the same command (the first sets it, then zero increments).
+    one = plants[1]
+    s = step(one, reset(one), b)
+    for _ in range(2):
+        s = step(one, s, jnp.zeros(2))
+    np.testing.assert_array_equal(np.asarray(s.data.qpos), np.asarray(out[3].data.qpos))
+    np.testing.assert_array_equal(np.asarray(s.data.qvel), np.asarray(out[3].data.qvel))
+    assert not np.array_equal(np.asarray(out[3].data.qpos), np.asarray(out[10].data.qpos))
+
+
 def test_pulse_mode_moves_joints():
     robot = robots.make("planar2", actuator="motor", damping=0.05)
     plant = make_plant(robot, PlantConfig(mode="pulse", substeps=10))
