@@ -169,7 +169,7 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
         if np.any(jr[:, 0] > jr[:, 1]):
             raise ValueError(f"plant.joint_limit={config.joint_limit} leaves no range for some joints of {robot.name!r}")
     return Plant(
-        model=_canonical_statics(mjx.put_model(model), model),
+        model=_canonical_statics(mjx.put_model(model), model, config.mode),
         site_ids=jnp.asarray(robot.site_ids, dtype=jnp.int32),
         qpos_adr=jnp.asarray(robot.qpos_adr, dtype=jnp.int32),
         joint_range=jnp.asarray(jr, dtype=jnp.float32),
@@ -179,18 +179,40 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
     )
 
 
-def _canonical_statics(mx: mjx.Model, model: mujoco.MjModel) -> mjx.Model:
-    """Zero the height-field bounding radii when the model has no height field.
+#: The model name an MJX model of a plant carries (``names[0]``), whatever the robot is called.
+MODEL_NAME = b"kmfjax"
 
-    MJX keeps them as static metadata, so two robots that differ only in a link
-    length would otherwise compile separately; without height fields they are
-    never read.
+
+def _canonical_statics(mx: mjx.Model, model: mujoco.MjModel, mode: str) -> mjx.Model:
+    """Make the static metadata MJX keeps in the model (NumPy fields: part of the compiled
+    program's key) the same for robots whose computations are the same.
+
+    - The height-field bounding radii are zeroed when the model has no height field: two robots
+      that differ only in a link length would otherwise compile separately; without height
+      fields they are never read.
+    - The model's own name (the first entry of ``names``) is ``MODEL_NAME``, and the name
+      addresses are shifted to match, so every body, joint, site and actuator keeps its name:
+      ``continuum9`` and ``continuum9_continuous`` differed in nothing else but that name.
+    - In the kinematic mode, ``actuator_ctrllimited`` is all ``False``: that plant never steps
+      the physics, and this flag is the only other static difference between a robot with
+      joint ranges and one without (their ranges themselves are data).
     """
     impl = getattr(mx, "_impl", None)
     if model.nhfield == 0 and impl is not None and hasattr(impl, "geom_rbound_hfield"):
         impl = impl.replace(geom_rbound_hfield=np.zeros_like(np.asarray(impl.geom_rbound_hfield)))
         mx = mx.replace(_impl=impl)
-    return mx
+    names = bytes(mx.names)
+    end = names.index(b"\0")
+    shift = len(MODEL_NAME) - end
+    fields = {"names": MODEL_NAME + names[end:]}
+    for f in dataclasses.fields(mx):
+        if f.name.startswith("name_") and f.name.endswith("adr"):
+            adr = getattr(mx, f.name)
+            if isinstance(adr, np.ndarray):
+                fields[f.name] = np.where(adr > end, adr + shift, adr).astype(adr.dtype)
+    if mode == "kinematic" and isinstance(mx.actuator_ctrllimited, np.ndarray):
+        fields["actuator_ctrllimited"] = np.zeros_like(mx.actuator_ctrllimited)
+    return mx.replace(**fields)
 
 
 def _kinematics(plant: Plant, data: mjx.Data, q: jax.Array) -> mjx.Data:

@@ -93,7 +93,7 @@ def test_dynamic_settings_change_the_plant(c9):
 def test_substeps_are_data_one_program_for_every_count():
     robot = robots.make("planar2")
     plants = {k: make_plant(robot, PlantConfig(mode="dynamic", substeps=k)) for k in (1, 3, 10)}
-    step = jax.jit(actuate)
+    step = jax.jit(lambda p, s, b: actuate(p, s, b))  # a cache of its own
     b = jnp.array([0.3, -0.2])
     out = {k: step(p, reset(p), b) for k, p in plants.items()}
     assert step._cache_size() == 1  # one compiled program for 1, 3 and 10 substeps
@@ -105,6 +105,28 @@ def test_substeps_are_data_one_program_for_every_count():
     np.testing.assert_array_equal(np.asarray(s.data.qpos), np.asarray(out[3].data.qpos))
     np.testing.assert_array_equal(np.asarray(s.data.qvel), np.asarray(out[3].data.qvel))
     assert not np.array_equal(np.asarray(out[3].data.qpos), np.asarray(out[10].data.qpos))
+
+
+def _name(mx, adr):
+    return bytes(mx.names[adr:]).split(b"\0", 1)[0].decode()
+
+
+def test_robots_that_compute_alike_share_a_program_and_keep_their_names():
+    """continuum9 and continuum9_continuous differ in their name and joint ranges only (ranges are data)."""
+    sites = ["link3_end", "link9_end"]
+    limited, continuous = (make_plant(robots.make(n, sites=sites)) for n in ("continuum9", "continuum9_continuous"))
+    assert jax.tree_util.tree_structure(limited) == jax.tree_util.tree_structure(continuous)
+    step = jax.jit(lambda p, s, b: actuate(p, s, b))  # a cache of its own
+    b = jnp.full(9, 0.5)
+    s_lim, s_cont = (step(p, reset(p), b) for p in (limited, continuous))
+    for _ in range(8):  # 4.5 rad: past continuum9's range, not past the continuous robot's
+        s_lim, s_cont = step(limited, s_lim, b), step(continuous, s_cont, b)
+    assert step._cache_size() == 1
+    assert np.asarray(joint_positions(limited, s_lim)).max() < 4.0 < np.asarray(joint_positions(continuous, s_cont)).min()
+    mx = continuous.model
+    assert _name(mx, 0) == "kmfjax"
+    assert [_name(mx, a) for a in mx.name_siteadr[continuous.site_ids]] == sites
+    assert [_name(mx, a) for a in mx.name_jntadr] == [f"joint{i}" for i in range(1, 10)]
 
 
 def test_pulse_mode_moves_joints():
