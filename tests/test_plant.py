@@ -68,19 +68,21 @@ def test_enabled_joints_and_clipping(c9):
     np.testing.assert_allclose(np.asarray(joint_positions(plant, s))[-2:], np.pi, atol=1e-6)
 
 
+# The dynamic tests below share one compiled actuate (the plant is an argument; its settings are data).
+@pytest.mark.xdist_group("plant_dynamic")
 def test_dynamic_converges_and_agrees_with_kinematic(c9, kin):
     dyn = make_plant(c9, PlantConfig(mode="dynamic", substeps=4))
     b = jnp.asarray(np.random.default_rng(1).uniform(-0.1, 0.1, 9), jnp.float32)
-    step = jax.jit(lambda s, x: actuate(dyn, s, x))
-    s = step(reset(dyn), b)
+    s = actuate(dyn, reset(dyn), b)
     q = np.asarray(joint_positions(dyn, s))
     assert np.abs(q - np.asarray(b)).max() < 1e-3  # settled within the default substeps
     for _ in range(5):
-        s = step(s, jnp.zeros(9))
+        s = actuate(dyn, s, jnp.zeros(9))
     sk = actuate(kin, reset(kin), b)
     np.testing.assert_allclose(np.asarray(observe(dyn, s)), np.asarray(observe(kin, sk)), atol=1e-4)
 
 
+@pytest.mark.xdist_group("plant_dynamic")
 def test_dynamic_settings_change_the_plant(c9):
     grav = make_plant(c9, PlantConfig(mode="dynamic", gravity=True, kp=1e3, damping=5.0))
     nominal = make_plant(c9, PlantConfig(mode="dynamic"))
