@@ -6,6 +6,7 @@
     python experiments/bench.py --robustness             # also: the full robustness experiment, timed
     python experiments/bench.py --memory 1000,10000      # also: peak RSS of runs of 1,000 and 10,000 episodes
     python experiments/bench.py --startup 64             # only: process start-up, cold and warm, and a sigma sweep
+    python experiments/bench.py --online                 # only: kmfjax.online's per-step latency (1, 3, 5 points)
     python experiments/bench.py --controllers kmf,kmf_paper --plants kinematic --reference 0 --split-batch 0
                                                          # per-step cost of controller configs side by side
 
@@ -247,8 +248,21 @@ def main(argv=None):
                     help="only the start-up table: whole kmfjax processes of a robustness run of EPISODES episodes, "
                          "cold and warm, with and without stored programs, and a 4-job sigma sweep with traced "
                          "numbers and with constants")
+    ap.add_argument("--online", action="store_true",
+                    help="only the online controller's per-step latency (experiments/bench_online.py: 1, 3 and 5 "
+                         "points at k = 12, 1,000 steps)")
     ap.add_argument("--out", help="write the tables as CSV with this prefix")
     args = ap.parse_args(argv)
+    if args.online:
+        from bench_online import table as online_table
+
+        print(f"device: {device_name()}; jax {jax.__version__}\nOnline controller latency (kmfjax.online), "
+              f"continuum9, k=12, 1000 steps after the first", flush=True)
+        table = online_table()
+        print(table.to_string(index=False, float_format="{:.2f}".format))
+        if args.out:
+            table.to_csv(f"{args.out}_online.csv", index=False)
+        return table, None
     if args.startup:
         print(f"device: {device_name()}; jax {jax.__version__}\nStart-up: whole processes, robustness, "
               f"{args.startup} episodes", flush=True)

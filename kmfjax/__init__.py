@@ -36,6 +36,7 @@ _LAZY = {
     "stats": ("kmfjax.stats", None),
     "baselines": ("kmfjax.baselines", None),
     "reference": ("kmfjax.reference", None),
+    "online": ("kmfjax.online", None),
 }
 
 

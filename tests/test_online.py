@@ -1,0 +1,187 @@
+"""kmfjax.online: the engine's controller one step at a time, pose formats, errors, save/load."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from kmfjax import online, robots
+from kmfjax.baselines import DLSConfig
+from kmfjax.controller import KMFConfig
+from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
+from kmfjax.plant import make_plant, poses_at
+from kmfjax.targets import random_tasks
+
+CFG = KMFConfig(budget=25)
+
+
+@pytest.fixture(scope="module")
+def planar():
+    robot = robots.make("planar2")
+    plant = make_plant(robot)
+    return plant, oracle_assignment(robot, plant)
+
+
+def _as_formats(dq):
+    """The same poses ``(n, 8)`` in every format: ``{name: (array, quat_order)}``."""
+    dq = np.asarray(dq, np.float64)
+    q = dq[:, :4]
+    t = 2.0 * np.stack([_qmul(dq[i, 4:], q[i] * [1, -1, -1, -1])[1:] for i in range(len(dq))])
+    R = Rotation.from_quat(q, scalar_first=True).as_matrix()
+    T = np.tile(np.eye(4), (len(dq), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, t
+    return {"dq": (dq, None), "wxyz": (np.concatenate([t, q], 1), "wxyz"),
+            "xyzw": (np.concatenate([t, q[:, 1:], q[:, :1]], 1), "xyzw"), "matrix": (T, None)}
+
+
+def _qmul(p, q):
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = q
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _step(ctrl, poses, targets, name):
+    fmt = "pose" if name in ("wxyz", "xyzw") else name
+    return ctrl.step(poses[name][0], targets[name][0], format=fmt, quat_order=poses[name][1])
+
+
+def test_the_online_controller_gives_the_engines_commands(planar):
+    """The engine's traced episode, replayed: each frame's poses (computed from the traced joints)
+    go into the online controller, which must send the engine's commands (to float rounding: the
+    poses come from another program, so the last bits may differ) and stop at the same step."""
+    plant, S = planar
+    tasks = random_tasks(plant, jax.random.key(3), 4, -0.6, 0.6)
+    key = jax.random.key(0)
+    res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=4, trace=True))
+    pose = jax.jit(poses_at)
+    checked = 0
+    for e in range(4):
+        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=jax.random.fold_in(key, e))
+        q = np.asarray(tasks.start_q[e])
+        targets = np.asarray(tasks.targets[e])
+        for i in range(int(res["steps"][e]) + 1):
+            b = ctrl.step(np.asarray(pose(plant, jnp.asarray(q, jnp.float32))), targets)
+            np.testing.assert_allclose(b, res["trace"]["b"][e, i], atol=2e-5, err_msg=f"episode {e} step {i}")
+            assert int(ctrl.info["phase"]) == int(res["trace"]["phase"][e, i]), (e, i)
+            q = np.asarray(res["trace"]["q"][e, i])
+            checked += 1
+            if ctrl.done:
+                break
+        assert ctrl.done and ctrl.success == bool(res["success"][e]) and ctrl.reason == "none"
+        assert int(ctrl.state.steps) == int(res["steps"][e])
+    assert checked > 20 and res["success"].all()
+
+
+def test_every_pose_format_gives_the_same_command(planar):
+    plant, S = planar
+    tasks = random_tasks(plant, jax.random.key(4), 1, -0.6, 0.6)
+    start = np.asarray(poses_at(plant, jnp.zeros(2)))
+    poses, targets = _as_formats(start), _as_formats(np.asarray(tasks.targets[0]))
+    out, ctrls = {}, []
+    for name in poses:
+        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=7)
+        out[name] = [_step(ctrl, poses, targets, name) for _ in range(3)]
+        ctrls.append(ctrl)
+    # One compiled step for every instance with these settings.
+    assert len({id(c._step) for c in ctrls}) == 1 and ctrls[0]._step._cache_size() == 1
+    for name in out:
+        np.testing.assert_allclose(np.stack(out[name]), np.stack(out["dq"]), atol=1e-5, err_msg=name)
+    assert np.abs(np.stack(out["dq"])).max() > 0  # it moved
+
+
+def test_a_lost_marker_is_a_row_of_nan_in_every_format(planar):
+    plant, S = planar
+    start = _as_formats(np.asarray(poses_at(plant, jnp.zeros(2))))
+    targets = _as_formats(np.asarray(poses_at(plant, jnp.array([0.3, -0.2]))))
+    for name in start:
+        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S))
+        lost = {k: (np.full_like(v, np.nan), o) for k, (v, o) in start.items()}
+        b = _step(ctrl, lost, targets, name)
+        assert np.all(np.isfinite(b)) and ctrl.steps == 1 and not ctrl.done
+
+
+@pytest.mark.parametrize("fmt, poses, order, message", [
+    ("dq", np.zeros((2, 8)), None, r"needs shape \(1, 8\)"),
+    ("pose", np.zeros((1, 7)), None, "needs quat_order='wxyz' or 'xyzw'"),
+    ("pose", [[0, 0, 0, 2.0, 0, 0, 0]], "wxyz", r"poses\[0\]: the quaternion \(wxyz\) has norm 2"),
+    ("pose", [[0, 0, 0, 0.0, 0, 0, 0]], "xyzw", r"the quaternion \(xyzw\) has norm 0,"),
+    ("matrix", np.diag([1.0, 1.0, -1.0, 1.0])[None], None, "is not a rigid transform"),
+    ("matrix", np.eye(4)[None] * 2, None, "is not a rigid transform"),
+    ("dq", [[1.0, 0, 0, 0, np.nan, 0, 0, 0]], None, "partly non-finite"),
+    ("dq", [[1.0, 0, 0, 0, 0.5, 0, 0, 0]], None, "not a unit DQ"),
+    ("euler", np.zeros((1, 6)), None, "format must be one of"),
+])
+def test_bad_poses_fail_with_a_message_naming_the_row(fmt, poses, order, message):
+    with pytest.raises(ValueError, match=message):
+        online.to_dq(poses, fmt, order, n=1)
+
+
+def test_bad_arguments(planar):
+    plant, S = planar
+    with pytest.raises(ValueError, match="needs S"):
+        online.Controller(CFG, 1, 2)
+    with pytest.raises(ValueError, match=r"S must have shape \(1, 2\)"):
+        online.Controller(CFG, 1, 2, S=np.ones((2, 2)))
+    with pytest.raises(ValueError, match="needs the robot's model"):
+        online.Controller(DLSConfig(), 1, 2)
+    ctrl = online.Controller(CFG, 1, 2, S=np.asarray(S))
+    with pytest.raises(ValueError, match="targets must be finite"):
+        ctrl.step(np.asarray(poses_at(plant, jnp.zeros(2))), np.full((1, 8), np.nan))
+    probe = online.Controller(KMFConfig(discovery="probe", budget=10), 1, 2)  # no S needed
+    assert probe.phase == "discovery"
+
+
+def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, tmp_path):
+    plant, S = planar
+    targets = np.asarray(poses_at(plant, jnp.array([0.4, -0.3])))
+    pose = jax.jit(poses_at)
+    a = online.Controller(CFG, 1, 2, S=np.asarray(S), key=5)
+    q = np.zeros(2)
+    for _ in range(8):
+        q = q + a.step(np.asarray(pose(plant, jnp.asarray(q, jnp.float32))), targets)
+    path = a.save(tmp_path / "arm.npz")
+    b = online.Controller(CFG, 1, 2, S=np.asarray(S), key=99)
+    b.load(path)
+    assert b.steps == 8 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum()) > 0
+    obs = np.asarray(pose(plant, jnp.asarray(q, jnp.float32)))
+    np.testing.assert_array_equal(b.step(obs, targets), a.step(obs, targets))
+    # A new reach that keeps what the arm learned.
+    b.reset(keep_memory=True)
+    assert b.steps == 0 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum())
+    with pytest.raises(ValueError, match="saved by a controller with config="):
+        online.Controller(KMFConfig(budget=30), 1, 2, S=np.asarray(S)).load(path)
+    with pytest.raises(ValueError, match="n_actuators"):
+        online.Controller(CFG, 1, 3, S=np.ones((1, 3))).load(path)
+
+
+def test_the_latency_benchmark_measures_full_work_steps():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import bench_online
+
+    row = bench_online.latency(1, steps=5)
+    assert row["steps"] == 5 and row["compile_s"] > 0 and 0 < row["p50_ms"] <= row["p99_ms"] <= row["max_ms"]
+    assert row["phase_at_end"] in ("exploration", "exploitation")  # still working: the targets are unreachable
+    with pytest.raises(ValueError, match="--points"):
+        bench_online.latency(2)
+
+
+def test_the_c_mujoco_example_loop_reaches_through_a_noisy_tracker():
+    """experiments/online_mujoco.py: KMF probes for S, then reaches a random target on C MuJoCo servos
+    (mj_step, not MJX) through 1 mm / 0.3 degree tracker noise and 5% lost frames."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import online_mujoco
+
+    out = online_mujoco.run(seed=1, steps=200, noise=(0.001, 0.005), dropout=0.05, quiet=True)
+    assert out["success"] and out["truly"] and out["reason"] == "none", out["steps"]
+    assert out["steps"] > 18  # 2 x 9 discovery probes came first
+    assert out["dist"][-1].max() < 0.03 < out["dist"][0].max()
