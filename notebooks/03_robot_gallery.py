@@ -81,3 +81,25 @@ for k, (df, title) in enumerate(panels):
     draw(fig.add_subplot(1, 3, k + 1, projection="3d"), robot, df, title)
 fig.tight_layout()
 plt.show()
+
+# %% [markdown]
+# ## One episode as a filmstrip
+#
+# The Table 4 run is traced (`engine.trace=true`), so `kmfjax.render` can draw any of its
+# episodes frame by frame (`kmfjax-render RUN_DIR --episode N --cell C` writes the GIF): here
+# six frames of the first episode of task 3 with three points, from the start to the stop.
+
+# %%
+from kmfjax import render
+
+ep = t4.query("task == 'table4_task3' and n_points == 3").iloc[0]
+frames = render.frames(Path(DATA) / "table4", episode=int(ep["episode"]), cell=int(ep["cell"]), size=(240, 200))
+pick = np.unique(np.linspace(0, len(frames) - 1, 6).round().astype(int))
+fig, axes = plt.subplots(1, len(pick), figsize=(2.4 * len(pick), 2.2))
+for ax, i in zip(np.atleast_1d(axes), pick):
+    ax.imshow(frames[i])
+    ax.set_axis_off()
+fig.suptitle(f"table4 task 3, 3 points, episode {int(ep['episode'])}: "
+             f"{'reached' if ep['success'] else 'failed'} in {int(ep['steps'])} steps", fontsize=9)
+fig.tight_layout()
+plt.show()
