@@ -17,7 +17,8 @@ Backends:
   on any machine, CI included.
 - ``mujoco``: MuJoCo's offscreen renderer (``mujoco.Renderer``): needs an OpenGL context, EGL on a
   GPU machine (``MUJOCO_GL=egl``) or OSMesa (``MUJOCO_GL=osmesa``); without one it says what to
-  install. The targets are magenta spheres; the text is drawn over the image with Pillow.
+  install (checked here with Mesa's software EGL on a CPU machine). The targets are unlit magenta
+  spheres; the text is drawn over the image with Pillow.
 """
 
 from __future__ import annotations
@@ -164,8 +165,10 @@ def _mujoco_frames(robot, q, phases, dist, names, targets, size):
             for T in targets:
                 if scene.ngeom >= scene.maxgeom:
                     break
-                mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.012, 0, 0]),
-                                    T[:3, 3], np.eye(3).reshape(-1), np.array([*TARGET_RGB, 255]) / 255)
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.02, 0, 0]), T[:3, 3],
+                                    np.eye(3).reshape(-1), np.array([*TARGET_RGB, 255]) / 255)
+                g.emission = 1.0  # unlit: the marker keeps its colour
                 scene.ngeom += 1
             img = Image.fromarray(renderer.render())
             i = max(0, t - 1)

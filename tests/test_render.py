@@ -81,3 +81,30 @@ def test_the_mujoco_backend_says_what_to_install_without_opengl(traced_run, monk
     monkeypatch.setattr(mujoco, "Renderer", no_gl)
     with pytest.raises(RuntimeError, match="MUJOCO_GL=egl.*libosmesa6.*--backend matplotlib"):
         render.frames(traced_run[0], backend="mujoco", size=(64, 48))
+
+
+def test_the_mujoco_backend_renders_where_egl_is_available(traced_run):
+    """MuJoCo's offscreen renderer through EGL (Mesa's software EGL on a CPU machine); skipped where
+    no OpenGL context can be made (the message for that case is tested above)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, sys, numpy as np; from kmfjax import render\n"
+            "try:\n"
+            "    f = render.frames(sys.argv[1], episode=0, size=(96, 72), backend='mujoco')\n"
+            "except RuntimeError as e:\n"
+            "    print(json.dumps({'no_gl': str(e)})); sys.exit(0)\n"
+            "m = [int(np.sum(np.all(np.abs(x.astype(int) - render.TARGET_RGB) <= 40, -1))) for x in f]\n"
+            "print(json.dumps({'n': len(f), 'shape': list(f[0].shape), 'magenta': m,\n"
+            "                  'changed': float(np.mean(f[0] != f[-1]))}))\n")
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    done = subprocess.run([sys.executable, "-c", code, str(traced_run[0])], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    if "no_gl" in out:
+        pytest.skip(f"no OpenGL context here: {out['no_gl'][:120]}")
+    assert out["shape"] == [72, 96, 3] and out["n"] >= 2
+    assert min(out["magenta"]) > 0 and out["changed"] > 0.001
