@@ -127,7 +127,7 @@ def model_jacobian(plant, q: jax.Array) -> jax.Array:
     per unit joint rate (3), from MJX's own Jacobian (``mjx.jac``, after
     ``kinematics`` and ``com_pos``) at the control-point sites.
     """
-    from mujoco import mjx
+    from ._mjx import mjx
 
     model = plant.model
     data = mjx.make_data(model)

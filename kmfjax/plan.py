@@ -126,11 +126,34 @@ def _container(node):
     return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
 
 
+def _check_known_keys(cfg, schema=None, prefix: str = "") -> None:
+    """Every key of ``cfg`` is a field of its schema (``kmfjax.schema.RunSchema`` and the typed
+    groups in it), so a key Hydra was told to add (``+controler.k=4``) fails instead of being
+    carried along unread; the message suggests the closest known key (``difflib``)."""
+    import difflib
+
+    from .schema import RunSchema
+
+    schema = RunSchema if schema is None else schema
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    hints = typing.get_type_hints(schema)
+    for key in cfg.keys():
+        key = str(key)
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f"; did you mean {prefix}{close[0]}?" if close else f"; known keys: {sorted(fields)}"
+            _fail(prefix + key, f"unknown key{hint}")
+        sub = hints.get(key)
+        if dataclasses.is_dataclass(sub) and isinstance(cfg.get(key), DictConfig):
+            _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
+
+
 def plan(cfg) -> Plan:
     """Validate ``cfg`` (a composed ``RunSchema``) and build everything but the compiled code.
 
     Raises ``ConfigError`` naming the offending key.
     """
+    _check_known_keys(cfg)
     if int(cfg.episodes) < 1:
         _fail("episodes", f"must be >= 1, got {cfg.episodes}")
     # The rules of the shared settings are kmfjax.episode's and kmfjax.termination's (also asked by every

@@ -35,8 +35,8 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
+from ._mjx import mjx
 from .dq import dq_from_mujoco
 from .robots import Robot
 

@@ -209,6 +209,32 @@ def test_a_key_added_past_the_schema_still_fails_naming_it(tmp_path):
         experiment.plan(cfg)
 
 
+@pytest.mark.parametrize("override,message", [
+    ("+controler.k=4", "controler: unknown key; did you mean controller?"),
+    ("+engine.chunksize=4", "engine.chunksize: unknown key; did you mean engine.chunk_size?"),
+    ("+robot.sitez=[link9_end]", "robot.sitez: unknown key; did you mean robot.sites?"),
+    ("+zzzzqq=1", "zzzzqq: unknown key; known keys: ["),
+])
+def test_an_unknown_key_added_with_a_plus_fails_with_a_suggestion(override, message):
+    with pytest.raises(ConfigError) as e:
+        experiment.plan(compose(["experiment=smoke", override]))
+    assert str(e.value).startswith(message), str(e.value)
+
+
+def test_the_cli_refuses_hydras_own_plus_hint_before_running(tmp_path):
+    """Hydra suggests ``+controler.k=4`` after the typo ``controler.k=4``; that must not run either."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cli = Path(sys.executable).with_name("kmfjax")
+    done = subprocess.run([str(cli), "experiment=smoke", "+controler.k=4", f"hydra.run.dir={tmp_path / 'run'}",
+                           "progress=false"], capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0
+    assert "controler: unknown key; did you mean controller?" in done.stderr
+    assert not (tmp_path / "run" / "episodes.parquet").exists() and not (tmp_path / "run" / "manifest.json").exists()
+
+
 def test_compare_multirun_and_table(compare_run, capsys):
     import runpy
 
