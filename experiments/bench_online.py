@@ -28,6 +28,7 @@ from kmfjax import online, robots
 from kmfjax.controller import KMFConfig
 from kmfjax.engine import oracle_assignment
 from kmfjax.plant import make_plant, poses_at
+from kmfjax.reference.dq import qmul
 
 SITES = {1: ["link9_end"], 3: ["link3_end", "link6_end", "link9_end"],
          5: ["link1_end", "link3_end", "link5_end", "link7_end", "link9_end"]}
@@ -45,7 +46,7 @@ def latency(n_points: int, steps: int = 1000, k: int = 12) -> dict:
     pose = jax.jit(poses_at)
     far = np.array(pose(plant, jnp.full(9, 0.3)))
     # The same orientations at (10, 0, 0) m: unreachable.
-    far[:, 4:] = 0.5 * np.stack([_qmul([0.0, 10.0, 0.0, 0.0], r) for r in far[:, :4]])
+    far[:, 4:] = 0.5 * qmul(np.array([0.0, 10.0, 0.0, 0.0]), far[:, :4])
     q = np.zeros(9)
     times = []
     for i in range(steps + 1):
@@ -59,13 +60,6 @@ def latency(n_points: int, steps: int = 1000, k: int = 12) -> dict:
     t = np.asarray(times[1:]) * 1e3
     return {"points": n_points, "k": k, "steps": steps, "compile_s": times[0], "p50_ms": np.percentile(t, 50),
             "p99_ms": np.percentile(t, 99), "max_ms": t.max(), "phase_at_end": ctrl.phase}
-
-
-def _qmul(p, q):
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def table(points=(1, 3, 5), steps: int = 1000, k: int = 12) -> pd.DataFrame:

@@ -44,8 +44,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dq as kd
 from .episode import DONE, PHASES, REASONS
+from .reference import dq as rdq
 from .registry import build, spec_of
 
 __all__ = ["Controller", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
@@ -109,11 +109,11 @@ def to_dq(poses, format: str = "dq", quat_order: str | None = None, n: int | Non
             i = int(np.flatnonzero(wrong)[0])
             raise ValueError(f"{what}[{i}] is not a rigid transform: its 3x3 block must be a rotation "
                              f"(|R^T R - I| = {err[i]:.3g}, det = {det[i]:.3g}) and its last row 0 0 0 1")
-        q = np.asarray(kd.quat_from_matrix(jnp.asarray(np.where(ok[:, None, None], R, np.eye(3)))), np.float64)
+        return np.where(ok[:, None], rdq.dq_from_mujoco(np.where(ok[:, None], t, 0.0),
+                                                        np.where(ok[:, None, None], R, np.eye(3))), np.nan)
     q = np.where(ok[:, None], q, [1.0, 0.0, 0.0, 0.0])
-    t = np.where(ok[:, None], t, 0.0)
-    out = np.asarray(kd.dq_from_pose(jnp.asarray(t), jnp.asarray(q)), np.float64)
-    return np.where(ok[:, None], out, np.nan)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(ok[:, None], rdq.pose_dq(np.where(ok[:, None], t, 0.0), q), np.nan)
 
 
 def _unit(norm, ok, what, name):

@@ -73,12 +73,18 @@ def _episode(run_dir: Path, episode: int, cell: int):
     return robot, q, phases, dist, names, _site_transforms(robot, target_q), row
 
 
-def _site_transforms(robot, q) -> np.ndarray:
+def _kinematics(robot, q):
+    """C MuJoCo's ``MjData`` of ``robot`` at joint positions ``q`` (kinematics only)."""
     import mujoco
 
     data = mujoco.MjData(robot.model)
     data.qpos[np.asarray(robot.qpos_adr)] = q
     mujoco.mj_kinematics(robot.model, data)
+    return data
+
+
+def _site_transforms(robot, q) -> np.ndarray:
+    data = _kinematics(robot, q)
     sid = np.asarray(robot.site_ids)
     T = np.tile(np.eye(4), (len(sid), 1, 1))
     T[:, :3, :3] = data.site_xmat[sid].reshape(-1, 3, 3)
@@ -87,12 +93,8 @@ def _site_transforms(robot, q) -> np.ndarray:
 
 
 def _chain(robot, q) -> tuple[np.ndarray, np.ndarray]:
-    """World positions of the bodies (base to tip, then the control points) at ``q``."""
-    import mujoco
-
-    data = mujoco.MjData(robot.model)
-    data.qpos[np.asarray(robot.qpos_adr)] = q
-    mujoco.mj_kinematics(robot.model, data)
+    """World positions of the bodies (base to tip, then the last control point) and of the control points at ``q``."""
+    data = _kinematics(robot, q)
     sid = np.asarray(robot.site_ids)
     return np.vstack([data.xpos[1:], data.site_xpos[sid[-1:]]]), data.site_xpos[sid].copy()
 
@@ -109,7 +111,8 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
 
     w, h = size
     # One view for the whole episode: a cube around the base, the arm's path and the targets.
-    seen = np.vstack([np.zeros((1, 3)), *(_chain(robot, qi)[0] for qi in q), targets[:, :3, 3]])
+    chains = [_chain(robot, qi) for qi in q]
+    seen = np.vstack([np.zeros((1, 3)), *(links for links, _ in chains), targets[:, :3, 3]])
     centre = 0.5 * (seen.min(0) + seen.max(0))
     lim = max(0.05, 0.6 * float(np.max(seen.max(0) - seen.min(0))))
     out = []
@@ -122,7 +125,7 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
             ax.set_zlim(centre[2] - lim, centre[2] + lim)
             ax.set_box_aspect((1, 1, 1))
             ax.tick_params(labelsize=5)
-            links, points = _chain(robot, q[t])
+            links, points = chains[t]
             ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
             ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
             axis = 0.25 * lim

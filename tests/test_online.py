@@ -13,6 +13,7 @@ from kmfjax.baselines import DLSConfig
 from kmfjax.controller import KMFConfig
 from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
 from kmfjax.plant import make_plant, poses_at
+from kmfjax.reference.dq import translation
 from kmfjax.targets import random_tasks
 
 CFG = KMFConfig(budget=25)
@@ -29,19 +30,12 @@ def _as_formats(dq):
     """The same poses ``(n, 8)`` in every format: ``{name: (array, quat_order)}``."""
     dq = np.asarray(dq, np.float64)
     q = dq[:, :4]
-    t = 2.0 * np.stack([_qmul(dq[i, 4:], q[i] * [1, -1, -1, -1])[1:] for i in range(len(dq))])
+    t = translation(dq)
     R = Rotation.from_quat(q, scalar_first=True).as_matrix()
     T = np.tile(np.eye(4), (len(dq), 1, 1))
     T[:, :3, :3], T[:, :3, 3] = R, t
     return {"dq": (dq, None), "wxyz": (np.concatenate([t, q], 1), "wxyz"),
             "xyzw": (np.concatenate([t, q[:, 1:], q[:, :1]], 1), "xyzw"), "matrix": (T, None)}
-
-
-def _qmul(p, q):
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def _step(ctrl, poses, targets, name):
