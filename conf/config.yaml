@@ -16,3 +16,9 @@ defaults:
   - override hydra/output: kmfjax
   - override hydra/job_logging: kmfjax
   - override hydra/launcher: local
+  - override hydra/help: kmfjax
+
+# Hydra's snapshot of the job (.hydra/: config.yaml, hydra.yaml, overrides.yaml) is written by kmfjax.cli.app
+# once the run starts (not by Hydra before it), so a command refused at the start leaves a finished run as it was.
+hydra:
+  output_subdir: null

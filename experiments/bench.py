@@ -184,7 +184,7 @@ def robustness_run(chunk: int, episodes: int = 1000, extra=()) -> tuple[float, f
         summary = json.loads((Path(tmp) / "summary.json").read_text())
     rss = usage.ru_maxrss / 1024  # kB on Linux
     print(f"Robustness experiment ({' '.join(cmd[3:-1])}), a fresh process: {wall:.1f} s wall including "
-          f"start-up and compilation (episodes: {summary['wall_s']:.1f} s, the first chunk's compilation included), "
+          f"start-up and compilation (the run: {summary['wall_s']:.1f} s, in the episode programs {summary['chunks_wall_s']:.1f} s, compiling {summary['compile_s']:.1f} s), "
           f"peak RSS {rss:.0f} MB; success {summary['success_rate']:.3f}", flush=True)
     return wall, rss
 

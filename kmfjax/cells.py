@@ -29,7 +29,7 @@ __all__ = ["CellInputs", "cell_inputs", "cell_tasks", "run_chunk", "EPISODE_COLU
 EPISODE_COLUMNS = (
     "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
-    "final_dist_max", "wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate",
+    "final_dist_max", "chunk_wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate",
 )
 
 
@@ -94,7 +94,7 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
                        first_index=chunk.start, model=c.model, plant_after=c.plant_after)
     wall = time.perf_counter() - t0
     res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
-    res["wall_s"] = np.full(keep, wall / keep)
+    res.pop("wall_s", None)  # the engine's share per episode; a row holds the chunk's own time instead
     meta = {"experiment": p.experiment, "scenario": p.scenario, "robot": robot.name, "controller": p.label,
             "noise_pos": float(p.engine.noise_pos), "noise_rot": float(p.engine.noise_rot),
             "dropout_rate": float(p.engine.dropout_rate), "seed": p.seed, "cell": cell.index,
@@ -102,6 +102,8 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
             "dof": cell.dof, "task": cell.task, "sigma": float(p.controller.sigma), "budget": int(p.controller.budget)}
     ep = episodes_frame(res, meta, first_index=chunk.start)
     ep["target_id"] = c.target_id[:keep]
+    # One vmapped call runs the whole chunk, so an episode has no time of its own: every row holds its chunk's.
+    ep["chunk_wall_s"] = wall
     tq = np.asarray(c.tasks.target_q)[:keep]
     for j in range(tq.shape[1]):
         ep[f"target_q{j}"] = tq[:, j]

@@ -20,12 +20,14 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from . import experiment, gpu_slots, schema
+from . import experiment, gpu_slots, run_log, schema
 from .job_status import ERROR_FILE
 from .robots.registry import conf_search_path
-from .run_store import atomic_write, is_complete
+from .run_store import LOCK, MANIFEST, atomic_write, is_complete
 from .schema import ConfigError
 
 log = logging.getLogger("kmfjax")
@@ -38,7 +40,7 @@ warnings.filterwarnings("ignore", message=_SCHEMA_MATCHING, category=UserWarning
 # `${kmfjax.jobs_at_once:N}`: one job per GPU of this machine (N without GPUs); the joblib launcher's n_jobs.
 OmegaConf.register_new_resolver("kmfjax.jobs_at_once", gpu_slots.jobs_at_once, replace=True)
 
-__all__ = ["app", "main", "compose", "ensure_run"]
+__all__ = ["app", "main", "compose", "ensure_run", "check_overrides"]
 
 
 def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
@@ -103,7 +105,7 @@ def _pin_gpus(hc) -> None:
     log.info("job %s: GPU(s) %s of this machine (CUDA_VISIBLE_DEVICES)", hc.job.get("num"), ",".join(mine))
 
 
-def _record_failure(out: Path, e: Exception) -> None:
+def _record_failure(out: Path, e: Exception, quiet: bool = False) -> None:
     """Leave ``error.json`` in the job's run directory (``kmfjax.job_status`` reports the job as failed)."""
     body = {"type": type(e).__name__, "message": str(e), "traceback": traceback.format_exc(),
             "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
@@ -112,35 +114,160 @@ def _record_failure(out: Path, e: Exception) -> None:
         atomic_write(out / ERROR_FILE, lambda f: f.write_text(json.dumps(body, indent=1)))
     except OSError as err:
         log.warning("could not write %s: %s", out / ERROR_FILE, err)
-    log.error("failed: %s: %s (%s)", body["type"], body["message"], out / ERROR_FILE)
+    if not quiet:
+        log.error("failed: %s: %s (%s)", body["type"], body["message"], out / ERROR_FILE)
+
+
+class _Refused(BaseException):
+    """A ``ConfigError`` of a job run in this process, on its way to ``main`` past Hydra's job runner (which would
+    print an "Error executing job" line before it)."""
+
+
+def _holds_a_run(out: Path) -> bool:
+    """Whether ``out`` holds a run (finished, partial or being written) that a new command must not touch."""
+    return (out / MANIFEST).exists() or (out / LOCK).exists() or is_complete(out)
+
+
+def _save_snapshot(out: Path, cfg: DictConfig) -> None:
+    """Hydra's snapshot of the job in ``out/.hydra`` (what Hydra writes itself with ``hydra.output_subdir``
+    set): ``config.yaml``, ``hydra.yaml``, ``overrides.yaml``."""
+    hydra_cfg = HydraConfig.instance().cfg
+    snap = out / ".hydra"
+    snap.mkdir(parents=True, exist_ok=True)
+    for name, node in (("config.yaml", cfg), ("hydra.yaml", hydra_cfg), ("overrides.yaml", hydra_cfg.hydra.overrides.task)):
+        atomic_write(snap / name, lambda f, node=node: f.write_text(OmegaConf.to_yaml(node)))
 
 
 def app(cfg: DictConfig) -> dict:
     """Run one composed config into Hydra's run (or sweep job) directory.
 
-    Under the joblib launcher the job first claims its GPU(s) (``kmfjax.gpu_slots``). A job
-    that raises leaves ``error.json`` (type, message, traceback) in its run directory and
-    re-raises, so Hydra reports it too; running the job again removes the file when it starts
-    (while it runs, ``kmfjax.jobs`` lists it as unfinished).
+    Under the joblib launcher the job first claims its GPU(s) (``kmfjax.gpu_slots``). A directory that
+    already holds a run (``manifest.json``, ``run.lock`` or a finished run) is touched only once the run
+    store has accepted this config there (the same run, to resume or to find finished): until then the
+    job writes nothing into it (Hydra's ``.hydra/`` snapshot and the log file wait, ``kmfjax.run_log``),
+    so a refused command leaves it byte for byte as it was. A job that raises in a directory of its own
+    leaves ``error.json`` (type, message, traceback) there and re-raises, so Hydra reports it too; running
+    the job again removes the file when it starts (while it runs, ``kmfjax.jobs`` lists it as unfinished).
     """
     hc = HydraConfig.get()
     out = Path(hc.runtime.output_dir)
-    (out / ERROR_FILE).unlink(missing_ok=True)
+    started = False
+
+    def start():
+        nonlocal started
+        started = True
+        (out / ERROR_FILE).unlink(missing_ok=True)
+        _save_snapshot(out, cfg)
+        run_log.release()
+
+    if not _holds_a_run(out):
+        start()
     try:
         _pin_gpus(hc)
-        summary = experiment.run(cfg, out)
+        summary = experiment.run(cfg, out, on_start=None if started else start)
     except Exception as e:
-        _record_failure(out, e)
+        # A config error of a job in this process is printed once, by main; others are logged here too.
+        to_main = isinstance(e, ConfigError) and str(hc.launcher.get("_target_", "")).endswith("BasicLauncher")
+        if started:
+            _record_failure(out, e, quiet=to_main)
+        if to_main:
+            raise _Refused(e) from None
         raise
     return summary
 
 
-def main() -> None:
+#: The hint a bare ``kmfjax`` prints under the help.
+BARE_HINT = "kmfjax: no experiment given, nothing run. Try: kmfjax experiment=smoke (a 20-second check)"
+
+
+def _config_groups() -> set[str]:
+    """The top-level config groups of the package's configs (``robot``, ``tracker``, ...)."""
+    from .robots.registry import conf_dir
+
+    return {p.name for p in conf_dir().iterdir() if p.is_dir() and p.name not in ("hydra", "__pycache__")}
+
+
+def check_overrides(overrides) -> None:
+    """Refuse a command-line override of a key that no schema knows, given without ``+`` (``controler.k=4``),
+    with the closest known key (``kmfjax.schema.unknown_key``), before Hydra composes anything; Hydra's own
+    message would only suggest ``+controler.k=4``, a key nobody reads. Keys added with ``+`` are checked
+    by the plan (``kmfjax.plan``). Raises ``ConfigError``."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import OverrideType
+    from hydra.errors import OverrideParseException
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(list(overrides))
+    except OverrideParseException:
+        return  # Hydra's own message says what is wrong with the syntax
+    own_groups = any(o.key_or_group == "hydra.searchpath" for o in parsed)
+    groups = None
+    for o in parsed:
+        key = o.key_or_group
+        if o.type is not OverrideType.CHANGE or o.package or key == "hydra" or key.startswith(("hydra.", "hydra/")):
+            continue
+        if "/" in key or ("." not in key and own_groups):
+            continue  # a nested group (or one from a folder of one's own): Hydra knows its options
+        groups = _config_groups() if groups is None else groups
+        problem = schema.unknown_key(key, extra=groups)
+        if problem:
+            raise ConfigError(f"{key}: {problem}")
+
+
+def _print_error(e: BaseException) -> None:
+    msg = str(e).strip()
+    cause = e.__cause__
+    if cause is not None and type(cause).__module__.startswith("omegaconf") and str(cause).strip() not in msg:
+        msg += "\n" + str(cause).strip()
+    print(f"kmfjax: error: {msg}  (--verbose: the traceback)", file=sys.stderr)
+
+
+def main(argv=None) -> None:
     """Console script: the configs are the package's (``kmfjax.robots.registry.conf_search_path``: the
     installed ``kmfjax/conf``, the checkout's ``conf/``, or ``$KMFJAX_CONF_DIR``); add folders of one's own
-    with ``hydra.searchpath=[file:///path]`` or ``--config-dir /path``."""
+    with ``hydra.searchpath=[file:///path]`` or ``--config-dir /path``.
+
+    Without arguments it prints the help (``conf/hydra/help/kmfjax.yaml``) and a hint, and runs nothing. A
+    config error (an unknown key, a wrong value: ``ConfigError``, Hydra's composition errors) is printed
+    as one message and exits with status 2; ``--verbose`` (or ``HYDRA_FULL_ERROR=1``) shows the traceback.
+    """
+    args = sys.argv[1:] if argv is None else list(argv)
+    verbose = "--verbose" in args
+    args = [a for a in args if a != "--verbose"]
     schema.register()
-    hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(app)()
+    run = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(app)
+    bare = not args
+    argv0, sys.argv = sys.argv, [sys.argv[0] if sys.argv else "kmfjax", *(["--help"] if bare else args)]
+    full = os.environ.get("HYDRA_FULL_ERROR")
+    try:
+        if not bare:
+            import hydra._internal.utils as hydra_utils  # Hydra's own argument parser: its overrides
+
+            check_overrides(hydra_utils.get_args_parser().parse_known_args(args)[0].overrides)
+        os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach this function, which prints them
+        try:
+            run()
+        except SystemExit:  # Hydra ends --help with sys.exit(0)
+            if bare:
+                print(BARE_HINT)
+            raise
+    except _Refused as r:
+        e = r.args[0]
+        if verbose or full not in (None, "", "0"):
+            raise e from None
+        _print_error(e)
+        raise SystemExit(2) from None
+    except (ConfigError, HydraException, OmegaConfBaseException) as e:
+        if verbose or full not in (None, "", "0"):
+            raise
+        _print_error(e)
+        raise SystemExit(2) from None
+    finally:
+        sys.argv = argv0
+        if full is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = full
 
 
 if __name__ == "__main__":

@@ -43,12 +43,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import time
 from pathlib import Path
 
 import jax
 from omegaconf import OmegaConf
 
-from . import program_store, report
+from . import compile_time, program_store, report
 from .cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
 from .jax_settings import arithmetic, use_compilation_cache
 from .plan import Cell, Plan, TaskSettings, plan
@@ -72,7 +73,7 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, unit="ep", desc="episodes", disable=not enabled, dynamic_ncols=True, mininterval=1.0)
 
 
-def run(cfg, out_dir) -> dict:
+def run(cfg, out_dir, on_start=None) -> dict:
     """Run the experiment ``cfg`` (a composed config) and write its results into ``out_dir``.
 
     Returns the summary (also written to ``summary.json``). Validation
@@ -81,19 +82,22 @@ def run(cfg, out_dir) -> dict:
     run the same config into the same ``out_dir`` again after a crash and only
     the missing chunks are computed; a finished run is not run again. While it writes, the run
     holds ``out_dir/run.lock`` (``kmfjax.run_store.run_lock``): a second process started on the same
-    ``out_dir`` is refused with a ``ConfigError`` naming the holder.
+    ``out_dir`` is refused with a ``ConfigError`` naming the holder. ``on_start``: called (no arguments)
+    once the run directory has accepted this run, before the run writes anything there (not for a run
+    found finished, nor for one refused); ``kmfjax.cli.app`` writes Hydra's snapshot then.
     """
+    t0 = time.perf_counter()
     p = plan(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     try:
         with run_lock(out):
-            return _run(p, out)
+            return _run(p, out, on_start, t0)
     except RunLocked as e:
         raise ConfigError(f"hydra.run.dir: {e}") from None
 
 
-def _run(p: Plan, out: Path) -> dict:
+def _run(p: Plan, out: Path, on_start=None, t0: float | None = None) -> dict:
     """``run``'s body, with the run directory's lock held; it reads the plan only."""
     E = p.episodes
     size = min(int(p.engine.chunk_size), E)  # the compiled chunk (run_episodes' own rule)
@@ -106,6 +110,10 @@ def _run(p: Plan, out: Path) -> dict:
             log.info("%s: already complete in %s (manifest.json); nothing to run", p.experiment, out)
             return json.loads((out / "summary.json").read_text())
         store.forget()
+    t0 = time.perf_counter() if t0 is None else t0
+    compiled_before = compile_time.totals()
+    if on_start is not None:
+        on_start()
     (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(dict(p.config))))
     cache = use_compilation_cache(p.compilation_cache)
     programs = Path(cache) / "programs" if cache and p.programs else None
@@ -114,15 +122,21 @@ def _run(p: Plan, out: Path) -> dict:
     log.info("%s: %d cell(s) x %d episodes in chunks of %d, controller %s, robot %s, plant %s, on %s -> %s%s",
              p.experiment, len(p.cells), E, size, p.label, p.robot_name, p.plant.mode,
              jax.default_backend(), out, f" (resuming: {done} episodes already done)" if done else "")
+    first = True
     with program_store.using(programs), arithmetic(p.engine.dtype), _progress_bar(len(p.cells) * E, p.progress) as bar:
         bar.update(done)
         for cell in p.cells:
             pending = store.pending(cell.index)
             if not pending:
                 continue
-            bar.set_postfix_str(f"{cell.arrangement} dof={cell.dof} {cell.task}", refresh=False)
+            where = f"{cell.arrangement} dof={cell.dof} {cell.task}"
             c = None
             for chunk in pending:
+                if first:  # the bar stands still until the first chunk is done: say why
+                    log.info("compiling the episode program (or loading it from the compilation cache); the bar "
+                             "moves when the first chunk of %d episodes is done", size)
+                bar.set_postfix_str(f"{where}{', compiling' if first else ''}", refresh=first)
+                before, t_chunk = compile_time.totals(), time.perf_counter()
                 if c is None:  # the plants once per cell, random tasks per chunk (named ones are the same)
                     c = cell_inputs(p, cell, key, start=chunk.start, count=size)
                 elif cell.task == "random":
@@ -130,6 +144,15 @@ def _run(p: Plan, out: Path) -> dict:
                     tasks, target_id = cell_tasks(p, cell, c.robot, final, key, chunk.start, size)
                     c = dataclasses.replace(c, tasks=tasks, target_id=target_id)
                 ep, st, wall = run_chunk(p, cell, c, key, chunk)
+                spent = compile_time.totals() - before
+                if spent.preparing_s > 1.0 or first:
+                    log.info("cell %d (%s): chunk of %d episodes done in %.1f s, %.1f s of it preparing programs "
+                             "(targets, plant, episodes: tracing %.1f s, compiling %.1f s, loading from the compilation "
+                             "cache %.1f s)", cell.index, where, chunk.stop - chunk.start, time.perf_counter() - t_chunk,
+                             spent.preparing_s, spent.trace_s, spent.compile_s, spent.cache_s)
+                if first:
+                    bar.set_postfix_str(where, refresh=False)
+                first = False
                 store.write(chunk, ep, st, wall)
                 bar.update(chunk.stop - chunk.start)
                 log.debug("cell %d episodes %d..%d: success %.3f in %.1f s", cell.index, chunk.start,
@@ -138,7 +161,8 @@ def _run(p: Plan, out: Path) -> dict:
     atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
     if p.engine.trace:
         store.combine_steps(out / "steps.parquet")
-    summary = report.summary(p, ep, [store.cell_wall(cell.index) for cell in p.cells])
+    summary = report.summary(p, ep, [store.cell_wall(cell.index) for cell in p.cells],
+                             run_s=time.perf_counter() - t0, compile_s=(compile_time.totals() - compiled_before).preparing_s)
     computed = sum(r["attempt"] == store.attempt for r in store.records.values())
     summary["chunks"] = {"total": len(store.plan), "computed": computed, "from_earlier_attempts": len(store.plan) - computed}
     if p.paper is not None:

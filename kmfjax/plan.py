@@ -16,6 +16,7 @@ import json
 import typing
 from collections.abc import Mapping
 
+import jax
 from omegaconf import DictConfig, OmegaConf
 
 from . import registry, robots
@@ -24,11 +25,11 @@ from .episode import check_shared_settings
 from .plant import PlantConfig
 from .registry import ControllerConfig
 from .robots import Robot
-from .schema import PAPER_RESULTS, ConfigError
+from .schema import PAPER_RESULTS, ConfigError, unknown_key
 from .targets import TASK_JOINTS
 from .termination import check_confirm
 
-__all__ = ["Cell", "TaskSettings", "Plan", "plan", "controller_label"]
+__all__ = ["Cell", "TaskSettings", "Plan", "plan", "controller_label", "default_chunk_size", "CHUNK_SIZES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +92,18 @@ class Plan:
         return next(iter(self.robots.values())).name
 
 
+#: ``engine.chunk_size`` when the config leaves it null: per JAX backend (others: ``"default"``).
+CHUNK_SIZES = {"cpu": 64, "default": 256}
+
+
+def default_chunk_size(backend: str | None = None) -> int:
+    """Episodes per compiled call when ``engine.chunk_size`` is null: 64 on a CPU (a chunk of the robustness
+    experiment then takes about 1.5 s on 2 cores, so the bar moves every few seconds, at the throughput of
+    256: ``docs/architecture.md``), 256 on an accelerator."""
+    backend = jax.default_backend() if backend is None else backend
+    return CHUNK_SIZES.get(backend, CHUNK_SIZES["default"])
+
+
 def _fail(key: str, msg: str):
     raise ConfigError(f"{key}: {msg}")
 
@@ -126,26 +139,21 @@ def _container(node):
     return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
 
 
-def _check_known_keys(cfg, schema=None, prefix: str = "") -> None:
+def _check_known_keys(cfg, prefix: str = "") -> None:
     """Every key of ``cfg`` is a field of its schema (``kmfjax.schema.RunSchema`` and the typed
     groups in it), so a key Hydra was told to add (``+controler.k=4``) fails instead of being
-    carried along unread; the message suggests the closest known key (``difflib``)."""
-    import difflib
-
-    from .schema import RunSchema
-
-    schema = RunSchema if schema is None else schema
-    fields = {f.name: f for f in dataclasses.fields(schema)}
-    hints = typing.get_type_hints(schema)
+    carried along unread; the message suggests the closest known key (``schema.unknown_key``)."""
     for key in cfg.keys():
-        key = str(key)
-        if key not in fields:
-            close = difflib.get_close_matches(key, list(fields), n=1)
-            hint = f"; did you mean {prefix}{close[0]}?" if close else f"; known keys: {sorted(fields)}"
-            _fail(prefix + key, f"unknown key{hint}")
-        sub = hints.get(key)
-        if dataclasses.is_dataclass(sub) and isinstance(cfg.get(key), DictConfig):
-            _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
+        path = f"{prefix}{key}"
+        problem = unknown_key(path)
+        if problem:
+            node = cfg.get(key)
+            while isinstance(node, DictConfig) and len(node):  # name the key as given: +controler.k=4
+                first = next(iter(node.keys()))
+                path, node = f"{path}.{first}", node.get(first)
+            _fail(path, unknown_key(path) or problem)
+        if path != "controller" and isinstance(cfg.get(key), DictConfig):  # the controller: _controller_config
+            _check_known_keys(cfg[key], f"{path}.")
 
 
 def plan(cfg) -> Plan:
@@ -171,8 +179,10 @@ def plan(cfg) -> Plan:
     # engine.* is EngineConfig's fields (kmfjax.schema.EngineSchema, typed) less the scenario's two, plus
     # compilation_cache and programs (process settings, kept in the plan below).
     own = {f.name for f in dataclasses.fields(EngineConfig)}
-    engine = _wrap("engine", EngineConfig, **{k: v for k, v in _container(cfg.engine).items() if k in own},
-                   change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
+    settings = {k: v for k, v in _container(cfg.engine).items() if k in own}
+    if settings.get("chunk_size") is None:
+        settings["chunk_size"] = default_chunk_size()
+    engine = _wrap("engine", EngineConfig, **settings, change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
     _wrap("engine.devices", episode_devices, engine.devices)
     plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
 
@@ -185,7 +195,13 @@ def plan(cfg) -> Plan:
         if not sites:
             _fail(f"arrangements.{arr}", "needs at least one control-point site")
         key = f"arrangements.{arr}" if cfg.arrangements else "robot.sites"
-        models[arr] = _wrap(key, _robot, spec, list(sites))
+        try:
+            models[arr] = _wrap(key, _robot, spec, list(sites))
+        except ConfigError as e:
+            if cfg.arrangements and "has no site named" in str(e):  # an arrangement made for another robot
+                raise ConfigError(f"{e}; this arrangement names sites of another robot: arrangement=robot_sites "
+                                  "uses the robot's own sites (robot.sites)") from None
+            raise
         changed = _wrap(key, _robot, true_spec, list(sites))
         robots_by[arr] = models[arr] if mid else changed
         if mid:

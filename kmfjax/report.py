@@ -16,9 +16,18 @@ __all__ = ["summary", "paragraph", "paper_comparisons"]
 log = logging.getLogger("kmfjax")
 
 
-def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float]) -> dict:
+def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float | None = None,
+            compile_s: float | None = None) -> dict:
     """The summary of a run's episodes ``ep``: the whole run (success with a Wilson 95% interval, step
-    quantiles, failure reasons, throughput) and each cell (with its wall time ``cells_wall``)."""
+    quantiles, failure reasons, throughput) and each cell (with its wall time ``cells_wall``).
+
+    Times (seconds): ``wall_s`` is the run in this process, from the plan to the summary (``run_s``; what
+    the progress bar shows, give or take the plan's second); ``chunks_wall_s`` is the time inside the
+    episode programs (every chunk, compiling the first one included, earlier attempts of a resumed run
+    included: ``manifest.json``), which ``episodes_per_s`` and ``controller_steps_per_s`` divide by;
+    ``compile_s`` is the part of ``wall_s`` spent tracing, compiling or loading programs from the
+    compilation cache (``kmfjax.compile_time``). A cell's ``wall_s`` is its chunks'.
+    """
     total = cell_stats(ep)
     wall = float(sum(cells_wall))
     cells = []
@@ -37,7 +46,9 @@ def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float]) -> dict:
         **total,
         "failure_reasons": {str(k): int(v) for k, v in ep["failure_reason"].value_counts().items() if v and k != "none"},
         "final_dist_max_median": float(ep["final_dist_max"].median()),
-        "wall_s": wall,
+        "wall_s": float(wall if run_s is None else run_s),
+        "chunks_wall_s": wall,
+        "compile_s": None if compile_s is None else float(compile_s),
         "episodes_per_s": len(ep) / wall if wall > 0 else float("nan"),
         "controller_steps_per_s": float(ep["steps"].sum()) / wall if wall > 0 else float("nan"),
         "backend": jax.default_backend(),
@@ -54,8 +65,14 @@ def paragraph(s: dict) -> str:
             f"[Wilson 95% {s['ci_low']:.3f}, {s['ci_high']:.3f}] within {s['budget']} steps at sigma {s['sigma']}; "
             f"steps median {s['steps_median']:.0f} (q25 {s['steps_q25']:.0f}, q75 {s['steps_q75']:.0f}, failures "
             f"counted at the budget); failures by reason {s['failure_reasons'] or {}}; "
-            f"{s['wall_s']:.1f} s including compilation on {s['backend']} = {s['episodes_per_s']:.1f} episodes/s, "
+            f"{s['wall_s']:.1f} s on {s['backend']} in all{_compiling(s)}; in the episode programs "
+            f"{s.get('chunks_wall_s', s['wall_s']):.1f} s = {s['episodes_per_s']:.1f} episodes/s, "
             f"{s['controller_steps_per_s']:.0f} controller steps/s.")
+
+
+def _compiling(s: dict) -> str:
+    c = s.get("compile_s")
+    return "" if c is None else f" ({c:.1f} s of it tracing, compiling or loading programs)"
 
 
 

@@ -53,7 +53,7 @@ log = logging.getLogger("kmfjax")
 IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache", "engine.programs")
 
 
-SUMMARY, EPISODES, LOCK = "summary.json", "episodes.parquet", "run.lock"
+SUMMARY, EPISODES, LOCK, MANIFEST = "summary.json", "episodes.parquet", "run.lock", "manifest.json"
 
 
 class RunLocked(RuntimeError):
@@ -170,7 +170,7 @@ class RunStore:
     def __init__(self, out_dir, config: dict, n_cells: int, episodes: int, chunk_size: int):
         self.dir = Path(out_dir)
         self.chunk_dir = self.dir / "chunks"
-        self.path = self.dir / "manifest.json"
+        self.path = self.dir / MANIFEST
         digest, flat = fingerprint_config(config)
         self.chunk_size = int(chunk_size)
         self.plan = [Chunk(c, s, min(s + self.chunk_size, episodes))

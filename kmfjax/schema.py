@@ -50,6 +50,7 @@ __all__ = [
     "ScenarioSchema",
     "RunSchema",
     "register",
+    "unknown_key",
     "PAPER_RESULTS",
 ]
 
@@ -152,10 +153,12 @@ class TaskSchema:
 
 #: ``kmfjax.engine.EngineConfig`` (less ``change_step`` and ``reset_memory``, which come from the
 #: scenario) plus ``compilation_cache`` and ``programs``.
-EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "reset_memory"),
-                          extra=[("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla")),
+EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "reset_memory", "chunk_size"),
+                          extra=[("chunk_size", Optional[int], field(default=None)),
+                                 ("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla")),
                                  ("programs", bool, field(default=True))])
-EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call; ``trace`` writes ``steps.parquet``; the tracker's
+EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmfjax.plan.default_chunk_size``, 64 on a
+    CPU, where a chunk takes seconds and the progress bar moves per chunk, 256 on an accelerator); ``trace`` writes ``steps.parquet``; the tracker's
     noise and marker dropouts (``kmfjax.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
     ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
@@ -202,6 +205,49 @@ class RunSchema:
     task: TaskSchema = field(default_factory=TaskSchema)
     engine: EngineSchema = field(default_factory=EngineSchema)
     scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
+
+
+def _known_fields(node) -> list[str] | None:
+    """The keys a schema node accepts (``None``: any key, e.g. a dict or a list)."""
+    if node == "controller":  # every registered controller's keys (the chosen one is checked by the plan)
+        from . import registry
+
+        return sorted({f.name for n in registry.names() for f in dataclasses.fields(controller_schema(registry.get(n)))})
+    if dataclasses.is_dataclass(node):
+        return [f.name for f in dataclasses.fields(node)]
+    return None
+
+
+def unknown_key(path: str, extra=()) -> str | None:
+    """What is wrong with the dotted key ``path`` of a run config (``RunSchema``), or ``None`` if it is known.
+
+    The message names the first unknown part and suggests the closest known key (``difflib``), e.g.
+    ``unknown_key("controler.k")`` -> ``"unknown key; did you mean controller.k?"``. ``extra``: more names
+    accepted at the top level (the config groups). Keys below a node of free form (``arrangements``,
+    ``robot.snake``, a list) are not checked.
+    """
+    import difflib
+
+    parts = path.split(".")
+    node = RunSchema
+    for i, part in enumerate(parts):
+        fields = _known_fields(node)
+        if fields is None:
+            return None
+        choices = list(fields) + (list(extra) if i == 0 else [])
+        if part not in choices:
+            close = difflib.get_close_matches(part, choices, n=1, cutoff=0.6)
+            where = ".".join(parts[:i])
+            if close:
+                return f"unknown key; did you mean {'.'.join([*parts[:i], close[0], *parts[i + 1:]])}?"
+            return f"unknown key; the keys{' of ' + where if where else ''} are {sorted(choices)}"
+        if node is RunSchema and part == "controller":
+            node = "controller"
+        elif dataclasses.is_dataclass(node):
+            node = typing.get_type_hints(node).get(part)
+        else:
+            node = None
+    return None
 
 
 _registered = False

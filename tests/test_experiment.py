@@ -147,8 +147,12 @@ def test_cli_console_script_respects_run_dir(tmp_path, runs_root, paper_runs):
                           text=True, timeout=900, env=os.environ.copy())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "smoke: continuum9, controller kmf" in proc.stdout  # the end-of-run paragraph
-    for f in ("episodes.parquet", "summary.json", "steps.parquet", ".hydra/config.yaml", "kmfjax.log"):
+    for f in ("episodes.parquet", "summary.json", "steps.parquet", ".hydra/config.yaml", ".hydra/overrides.yaml",
+              "kmfjax.log"):
         assert (out / f).is_file(), f
+    # The log says that the first chunk compiles, and then how long preparing the programs took.
+    log_text = (out / "kmfjax.log").read_text()
+    assert "compiling the episode program" in log_text and "of it preparing programs" in log_text, log_text
     # Same config and seed as the in-process smoke run: the same episodes.
     a = pd.read_parquet(out / "episodes.parquet")
     b = pd.read_parquet(runs_root / "smoke" / "episodes.parquet")
@@ -156,6 +160,10 @@ def test_cli_console_script_respects_run_dir(tmp_path, runs_root, paper_runs):
     pd.testing.assert_frame_equal(a[cols], b[cols])
     summary = json.loads((out / "summary.json").read_text())
     assert summary["successes"] == int(a["success"].sum())
+    # The run's wall time holds the time in the episode programs, and that the time spent preparing them.
+    assert summary["wall_s"] >= summary["chunks_wall_s"] > 0 and 0 <= summary["compile_s"] <= summary["wall_s"]
+    # Every row holds its chunk's time (a vmapped chunk has none per episode).
+    assert a.groupby(a["episode"] // 2)["chunk_wall_s"].nunique().eq(1).all() and "wall_s" not in a
 
 
 BAD = [
@@ -210,10 +218,10 @@ def test_a_key_added_past_the_schema_still_fails_naming_it(tmp_path):
 
 
 @pytest.mark.parametrize("override,message", [
-    ("+controler.k=4", "controler: unknown key; did you mean controller?"),
+    ("+controler.k=4", "controler.k: unknown key; did you mean controller.k?"),
     ("+engine.chunksize=4", "engine.chunksize: unknown key; did you mean engine.chunk_size?"),
     ("+robot.sitez=[link9_end]", "robot.sitez: unknown key; did you mean robot.sites?"),
-    ("+zzzzqq=1", "zzzzqq: unknown key; known keys: ["),
+    ("+zzzzqq=1", "zzzzqq: unknown key; the keys are ["),
 ])
 def test_an_unknown_key_added_with_a_plus_fails_with_a_suggestion(override, message):
     with pytest.raises(ConfigError) as e:
@@ -230,8 +238,8 @@ def test_the_cli_refuses_hydras_own_plus_hint_before_running(tmp_path):
     cli = Path(sys.executable).with_name("kmfjax")
     done = subprocess.run([str(cli), "experiment=smoke", "+controler.k=4", f"hydra.run.dir={tmp_path / 'run'}",
                            "progress=false"], capture_output=True, text=True, timeout=300)
-    assert done.returncode != 0
-    assert "controler: unknown key; did you mean controller?" in done.stderr
+    assert done.returncode == 2
+    assert "controler.k: unknown key; did you mean controller.k?" in done.stderr
     assert not (tmp_path / "run" / "episodes.parquet").exists() and not (tmp_path / "run" / "manifest.json").exists()
 
 

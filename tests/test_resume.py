@@ -93,7 +93,7 @@ def test_resumed_tables_equal_an_uninterrupted_run(killed_and_resumed, uninterru
     whole, _ = uninterrupted
     for table in ("episodes", "steps"):
         a, b = pd.read_parquet(d / f"{table}.parquet"), pd.read_parquet(whole / f"{table}.parquet")
-        a, b = a.drop(columns=["wall_s"], errors="ignore"), b.drop(columns=["wall_s"], errors="ignore")
+        a, b = a.drop(columns=["chunk_wall_s"], errors="ignore"), b.drop(columns=["chunk_wall_s"], errors="ignore")
         assert len(a) == len(b) > 0
         pd.testing.assert_frame_equal(a, b)
     ep = pd.read_parquet(d / "episodes.parquet")
@@ -212,5 +212,5 @@ def test_a_run_resumed_over_a_damaged_chunk_recomputes_it(tmp_path, uninterrupte
     summary = experiment.run(compose(OVERRIDES), tmp_path)
     assert summary["chunks"] == {"total": N_CHUNKS, "computed": N_CHUNKS - 2, "from_earlier_attempts": 2}
     whole, _ = uninterrupted
-    a, b = (pd.read_parquet(d / "episodes.parquet").drop(columns=["wall_s"]) for d in (tmp_path, whole))
+    a, b = (pd.read_parquet(d / "episodes.parquet").drop(columns=["chunk_wall_s"]) for d in (tmp_path, whole))
     pd.testing.assert_frame_equal(a, b)

@@ -1,8 +1,9 @@
 # @package _global_
-# A tiny robustness run for checking an installation: 8 episodes, budget 40.
+# A tiny robustness run for checking an installation: 8 episodes, budget 40, the robot's own
+# control points (robot.sites), so it runs on every robot (robot=NAME).
 defaults:
   - override /task: random
-  - override /arrangement: three
+  - override /arrangement: robot_sites
 experiment: smoke
 episodes: 8
 budget: 40
