@@ -5,11 +5,13 @@
   ``jax._src.xla_bridge.backends_are_initialized``. ``False`` where that API has moved.
 - ``split_sweep_arguments(overrides)``: the jobs of a basic-sweeper sweep, as Hydra builds them;
   ``hydra._internal.core_plugins.basic_sweeper.BasicSweeper.split_arguments``.
+- ``hydra_command_overrides(argv)``: the overrides of a ``kmfjax`` command line, as Hydra's own argument
+  parser reads them (flags such as ``-m`` and ``--cfg job`` left out); ``hydra._internal.utils.get_args_parser``.
 """
 
 from __future__ import annotations
 
-__all__ = ["jax_backends_started", "split_sweep_arguments"]
+__all__ = ["jax_backends_started", "split_sweep_arguments", "hydra_command_overrides"]
 
 
 def jax_backends_started() -> bool:
@@ -27,3 +29,10 @@ def split_sweep_arguments(overrides) -> list[list[str]]:
 
     batches = BasicSweeper.split_arguments(overrides, None)
     return [list(job) for batch in batches for job in batch]
+
+
+def hydra_command_overrides(argv) -> list[str]:
+    """The overrides (``key=value`` arguments) of a command line for a ``hydra.main`` application."""
+    from hydra._internal.utils import get_args_parser
+
+    return list(get_args_parser().parse_known_args(list(argv))[0].overrides)

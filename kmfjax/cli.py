@@ -25,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from . import experiment, gpu_slots, run_log, schema
+from ._compat import hydra_command_overrides
 from .job_status import ERROR_FILE
 from .robots.registry import conf_search_path
 from .run_store import LOCK, MANIFEST, atomic_write, is_complete
@@ -241,9 +242,7 @@ def main(argv=None) -> None:
     full = os.environ.get("HYDRA_FULL_ERROR")
     try:
         if not bare:
-            import hydra._internal.utils as hydra_utils  # Hydra's own argument parser: its overrides
-
-            check_overrides(hydra_utils.get_args_parser().parse_known_args(args)[0].overrides)
+            check_overrides(hydra_command_overrides(args))
         os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach this function, which prints them
         try:
             run()

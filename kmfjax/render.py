@@ -104,10 +104,10 @@ def _caption(step, T, phase, names, dist) -> str:
 
 
 def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    # A Figure on its own Agg canvas, not pyplot: choosing pyplot's backend here would switch a Jupyter
+    # kernel's inline backend off, and its later plt.show() would draw nothing.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     w, h = size
     # One view for the whole episode: a cube around the base, the arm's path and the targets.
@@ -116,31 +116,29 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
     centre = 0.5 * (seen.min(0) + seen.max(0))
     lim = max(0.05, 0.6 * float(np.max(seen.max(0) - seen.min(0))))
     out = []
-    fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
-    try:
-        for t in range(len(q)):
-            fig.clf()
-            ax = fig.add_subplot(projection="3d")
-            ax.set_xlim(centre[0] - lim, centre[0] + lim), ax.set_ylim(centre[1] - lim, centre[1] + lim)
-            ax.set_zlim(centre[2] - lim, centre[2] + lim)
-            ax.set_box_aspect((1, 1, 1))
-            ax.tick_params(labelsize=5)
-            links, points = chains[t]
-            ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
-            ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
-            axis = 0.25 * lim
-            for T in targets:
-                o = T[:3, 3]
-                for k, colour in enumerate(("red", "green", "blue")):
-                    e = o + axis * T[:3, k]
-                    ax.plot(*np.stack([o, e]).T, "--", color=colour, lw=1, alpha=0.7)
-                ax.scatter(*o, color=np.asarray(TARGET_RGB) / 255, s=40, depthshade=False, marker="o")
-            i = max(0, t - 1)
-            ax.set_title(_caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]), fontsize=6)
-            fig.canvas.draw()
-            out.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
-    finally:
-        plt.close(fig)
+    fig = Figure(figsize=(w / 100, h / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    for t in range(len(q)):
+        fig.clf()
+        ax = fig.add_subplot(projection="3d")
+        ax.set_xlim(centre[0] - lim, centre[0] + lim), ax.set_ylim(centre[1] - lim, centre[1] + lim)
+        ax.set_zlim(centre[2] - lim, centre[2] + lim)
+        ax.set_box_aspect((1, 1, 1))
+        ax.tick_params(labelsize=5)
+        links, points = chains[t]
+        ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
+        ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
+        axis = 0.25 * lim
+        for T in targets:
+            o = T[:3, 3]
+            for k, colour in enumerate(("red", "green", "blue")):
+                e = o + axis * T[:3, k]
+                ax.plot(*np.stack([o, e]).T, "--", color=colour, lw=1, alpha=0.7)
+            ax.scatter(*o, color=np.asarray(TARGET_RGB) / 255, s=40, depthshade=False, marker="o")
+        i = max(0, t - 1)
+        ax.set_title(_caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]), fontsize=6)
+        fig.canvas.draw()
+        out.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     return out
 
 

@@ -17,7 +17,9 @@
 # This notebook reads the parquet files written by the `kmfjax` command. Where a run
 # is missing under `DATA`, it runs it first (`kmfjax experiment=... hydra.run.dir=...`),
 # so a fresh checkout produces everything; at full size (32 seeds per cell, 1,000
-# random targets) that takes a while on a CPU. `EPISODES` makes it small.
+# random targets) that takes a while on a CPU. `EPISODES` makes it small, also from the
+# environment (`KMFJAX_NB_EPISODES=2`) or a parameters file (`KMFJAX_NB_PARAMS=file.yaml`).
+# Every figure is also saved as a PNG under `DATA/figures/`.
 #
 # The paper reports single runs; we report medians and quartiles over seeds and
 # success rates with Wilson 95% intervals (`kmfjax.paper` documents the columns).
@@ -33,8 +35,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
+from kmfjax.notebook import parameters, save_figure
 from kmfjax.paper import censored_steps, format_table, paper_table, points_table
 
+DATA, EPISODES = parameters(DATA=DATA, EPISODES=EPISODES).values()
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
 runs = {
     "table2": kmfjax.ensure_run(Path(DATA) / "table2", ["experiment=table2", "engine.trace=true", *size]),
@@ -60,6 +64,7 @@ ax.set_xlabel("enabled joints (DOF)")
 ax.set_ylabel("steps to reach the target")
 ax.legend()
 ax.set_title("Table 2")
+save_figure(fig, DATA, "01_reproduce_paper_table2")
 plt.show()
 
 # %% [markdown]
@@ -80,6 +85,7 @@ for ax, (task, g) in zip(axes, t4.groupby("task")):
     ax.set_xticks([1, 2, 3])
 axes[0].set_ylabel("steps")
 axes[0].legend()
+save_figure(fig, DATA, "01_reproduce_paper_table4")
 plt.show()
 
 # %% [markdown]
@@ -106,6 +112,7 @@ for ax, (task, g) in zip(axes, e4.groupby("task")):
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.set_title(task)
 axes[0].set_ylabel("paired step difference (more - fewer points)")
+save_figure(fig, DATA, "01_reproduce_paper_table4_paired_differences")
 plt.show()
 
 # %% [markdown]
@@ -144,6 +151,7 @@ ax.set_xlabel("step")
 ax.set_ylabel("dq_dist to target (end effector)")
 ax.set_title("Figure 3 style: Table 2 runs")
 ax.legend()
+save_figure(fig, DATA, "01_reproduce_paper_table2_distances")
 plt.show()
 
 # %%
@@ -159,6 +167,7 @@ for ax, task in zip(np.atleast_1d(axes), tasks):
     ax.set_xlabel("step")
 np.atleast_1d(axes)[0].set_ylabel("dq_dist to target")
 np.atleast_1d(axes)[0].legend(fontsize=8)
+save_figure(fig, DATA, "01_reproduce_paper_table4_distances")
 plt.show()
 
 # %% [markdown]
@@ -182,4 +191,5 @@ ax.set_xlabel("step")
 ax.set_ylabel("joint position (rad)")
 ax.set_title("Figure 7 style: table4_task3, 3 control points, episode 0")
 ax.legend(ncol=5, fontsize=7)
+save_figure(fig, DATA, "01_reproduce_paper_joint_positions")
 plt.show()

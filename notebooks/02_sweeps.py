@@ -37,8 +37,10 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 import kmfjax
+from kmfjax.notebook import parameters, save_figure
 from kmfjax.paper import cell_stats
 
+DATA, EPISODES, SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP).values()
 episodes = 200 if EPISODES is None else int(EPISODES)
 sweep_dir = kmfjax.ensure_run(Path(DATA) / "sweep", ["experiment=robustness", f"episodes={episodes}", *SWEEP],
                               multirun=True)
@@ -75,4 +77,5 @@ axes[0, 0].set_ylabel("success within the budget")
 axes[1, 0].set_ylabel("steps")
 axes[0, -1].legend(fontsize=7)
 fig.tight_layout()
+save_figure(fig, DATA, "02_sweeps_success_and_steps")
 plt.show()

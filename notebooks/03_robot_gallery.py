@@ -35,7 +35,9 @@ import numpy as np
 
 import kmfjax
 from kmfjax import robots
+from kmfjax.notebook import parameters, save_figure
 
+DATA, EPISODES, SHOW = parameters(DATA=DATA, EPISODES=EPISODES, SHOW=SHOW).values()
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
 t4 = kmfjax.load(kmfjax.ensure_run(Path(DATA) / "table4", ["experiment=table4", "engine.trace=true", *size]))
 rb = kmfjax.load(kmfjax.ensure_run(Path(DATA) / "robustness", ["experiment=robustness", *size]))
@@ -80,6 +82,7 @@ panels = [
 for k, (df, title) in enumerate(panels):
     draw(fig.add_subplot(1, 3, k + 1, projection="3d"), robot, df, title)
 fig.tight_layout()
+save_figure(fig, DATA, "03_robot_gallery_final_configurations")
 plt.show()
 
 # %% [markdown]
@@ -102,4 +105,5 @@ for ax, i in zip(np.atleast_1d(axes), pick):
 fig.suptitle(f"table4 task 3, 3 points, episode {int(ep['episode'])}: "
              f"{'reached' if ep['success'] else 'failed'} in {int(ep['steps'])} steps", fontsize=9)
 fig.tight_layout()
+save_figure(fig, DATA, "03_robot_gallery_filmstrip")
 plt.show()

@@ -36,7 +36,10 @@ import numpy as np
 
 import kmfjax
 from kmfjax.compare import comparison_table, wide_table
+from kmfjax.notebook import parameters, save_figure
 
+DATA, EPISODES, SWEEP, NOISE_SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP,
+                                                NOISE_SWEEP=NOISE_SWEEP).values()
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
 run_dir = kmfjax.ensure_run(Path(DATA) / "baselines", ["experiment=compare", *size, *SWEEP], multirun=True)
 df = kmfjax.load(run_dir)
@@ -61,6 +64,7 @@ for ax, title in zip(axes, ["success within the budget", "median steps (successe
 axes[0].set_ylim(0, 1.05)
 axes[0].legend()
 fig.tight_layout()
+save_figure(fig, DATA, "04_baselines_success_and_steps")
 plt.show()
 
 # %% [markdown]
@@ -84,6 +88,7 @@ ax.set_xticks(positions)
 ax.set_xticklabels(labels, rotation=90, fontsize=7)
 ax.set_ylabel("final dq_dist (max over points)")
 fig.tight_layout()
+save_figure(fig, DATA, "04_baselines_final_accuracy")
 plt.show()
 
 # %% [markdown]
@@ -107,4 +112,5 @@ ax.set_ylabel("success within the budget")
 ax.set_ylim(0, 1.02)
 ax.legend()
 fig.tight_layout()
+save_figure(fig, DATA, "04_baselines_noise")
 plt.show()

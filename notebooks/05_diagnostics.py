@@ -37,7 +37,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
+from kmfjax.notebook import parameters, save_figure
 
+DATA, RUN, OVERRIDES, EPISODES = parameters(DATA=DATA, RUN=RUN, OVERRIDES=OVERRIDES, EPISODES=EPISODES).values()
 run_dir = kmfjax.ensure_run(Path(DATA) / RUN, [*OVERRIDES, f"episodes={int(EPISODES)}"])
 episodes = kmfjax.load(run_dir)
 steps = kmfjax.load(run_dir, table="steps")
@@ -96,6 +98,7 @@ for ax, (name, row) in zip(axes[0], picked.items()):
 axes[0, 0].set_ylabel("dq_dist to target")
 axes[0, 0].legend(fontsize=8)
 fig.tight_layout()
+save_figure(fig, DATA, "05_diagnostics_distances")
 plt.show()
 
 # %% [markdown]
@@ -125,6 +128,7 @@ for k, (name, row) in enumerate(picked.items()):
     ax.set_xlabel("step")
     ax.legend(fontsize=8)
 fig.tight_layout()
+save_figure(fig, DATA, "05_diagnostics_discrepancy")
 plt.show()
 
 # %% [markdown]
@@ -152,6 +156,7 @@ for ax, (name, row) in zip(axes[0], picked.items()):
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
 fig.tight_layout()
+save_figure(fig, DATA, "05_diagnostics_neighbours")
 plt.show()
 
 # %% [markdown]

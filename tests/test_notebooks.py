@@ -1,12 +1,15 @@
-"""Every notebook executes end to end at a small size (nbclient), on runs the fixtures wrote."""
+"""Every notebook executes end to end at a small size (nbclient), on runs the fixtures wrote, and saves its
+figures; their parameters also come from the environment or a parameters file (``kmfjax.notebook``)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import jupytext
 import nbformat
 import pytest
+import yaml
 from conftest import COMPARE, NOISE, SWEEP
 from nbclient import NotebookClient
 
@@ -16,6 +19,58 @@ NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.py"))
 
 def test_the_notebooks_exist():
     assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines", "05_diagnostics"]
+
+
+def test_parameters_come_from_the_environment_and_a_file(tmp_path, capsys):
+    from matplotlib.figure import Figure
+
+    from kmfjax.notebook import parameters, save_figure
+
+    defaults = {"DATA": "outputs/notebooks", "EPISODES": None, "SWEEP": ["controller.k=8,12"]}
+    assert parameters(env={}, **defaults) == defaults
+    # A variable is read as YAML; the order is the parameters cell's (the notebooks unpack .values()).
+    got = parameters(env={"KMFJAX_NB_EPISODES": "2", "KMFJAX_NB_SWEEP": "[a, b]"}, **defaults)
+    assert got == {"DATA": "outputs/notebooks", "EPISODES": 2, "SWEEP": ["a", "b"]}
+    assert list(got) == list(defaults)
+    assert parameters(env={"KMFJAX_NB_EPISODES": "null"}, **{**defaults, "EPISODES": 5})["EPISODES"] is None
+
+    # A file (YAML, or JSON, which is YAML) overrides the defaults; a variable overrides the file.
+    f = tmp_path / "params.yaml"
+    f.write_text("DATA: runs/small\nEPISODES: 5\n")
+    assert parameters(env={"KMFJAX_NB_PARAMS": str(f)}, **defaults) == {**defaults, "DATA": "runs/small", "EPISODES": 5}
+    assert parameters(env={"KMFJAX_NB_PARAMS": str(f), "KMFJAX_NB_EPISODES": "2"}, **defaults) == {
+        **defaults, "DATA": "runs/small", "EPISODES": 2}
+    j = tmp_path / "params.json"
+    j.write_text(json.dumps({"SWEEP": ["arrangement=two,three"]}))
+    assert parameters(env={"KMFJAX_NB_PARAMS": str(j)}, **defaults)["SWEEP"] == ["arrangement=two,three"]
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert parameters(env={"KMFJAX_NB_PARAMS": str(empty)}, **defaults) == defaults
+
+    # A name in the file that the notebook lacks fails, naming the ones it has.
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("EPISODE: 2\n")
+    with pytest.raises(ValueError, match=r"no parameter 'EPISODE'.*\['DATA', 'EPISODES', 'SWEEP'\]"):
+        parameters(env={"KMFJAX_NB_PARAMS": str(bad)}, **defaults)
+    not_a_mapping = tmp_path / "list.yaml"
+    not_a_mapping.write_text("[2]\n")
+    with pytest.raises(ValueError, match="mapping"):
+        parameters(env={"KMFJAX_NB_PARAMS": str(not_a_mapping)}, **defaults)
+    with pytest.raises(ValueError, match="cannot read"):
+        parameters(env={"KMFJAX_NB_PARAMS": str(tmp_path / "missing.yaml")}, **defaults)
+
+    # Such a variable is ignored with a note (one environment may serve several notebooks).
+    capsys.readouterr()
+    assert parameters(env={"KMFJAX_NB_SHOW": "3"}, **defaults) == defaults
+    out = capsys.readouterr().out
+    assert "KMFJAX_NB_SHOW ignored" in out and "'SHOW'" in out
+
+    # A figure is saved as DATA/figures/<name>.png (the folder is made).
+    fig = Figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    path = save_figure(fig, tmp_path / "runs", "00_test_line")
+    assert path == tmp_path / "runs" / "figures" / "00_test_line.png"
+    assert path.read_bytes().startswith(b"\x89PNG")
 
 
 def _with_parameters(nb, params: dict):
@@ -40,6 +95,8 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
     if name == "05_diagnostics":
         params["RUN"] = "robustness"  # the fixtures' traced robustness run (tests/conftest.py SMALL)
     nb = _with_parameters(nb, params)
+    for old in _figures(runs_root, name):  # those of an earlier test of the same notebook
+        old.unlink()
     before = {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")}
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
@@ -47,3 +104,35 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
     assert images >= 1, "the notebook drew no figure"
     # The runs the fixtures wrote are read, not run again.
     assert {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")} == before
+    # Every figure it showed was saved as a PNG next to the data: DATA/figures/<notebook>_<name>.png (and
+    # every one saved was shown: kmfjax.render draws off pyplot, so the kernel keeps its inline backend).
+    saved = _figures(runs_root, name)
+    assert len(saved) == images, f"{images} figures shown, {[p.name for p in saved]} saved"
+    assert all(p.read_bytes().startswith(b"\x89PNG") for p in saved)
+
+
+def _figures(runs_root: Path, name: str) -> list[Path]:
+    return sorted((runs_root / "figures").glob(f"{name}_*.png"))
+
+
+def test_a_notebook_takes_its_size_from_the_environment(runs_root, sweep_run, tmp_path, monkeypatch):
+    """02_sweeps with nothing injected: DATA and EPISODES from KMFJAX_NB_* variables, SWEEP from a parameters
+    file; the kernel inherits the environment of this process."""
+    nb = jupytext.read(NOTEBOOKS / "02_sweeps.py")
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"SWEEP": SWEEP}))
+    monkeypatch.setenv("KMFJAX_NB_PARAMS", str(params))
+    monkeypatch.setenv("KMFJAX_NB_EPISODES", "2")
+    monkeypatch.setenv("KMFJAX_NB_DATA", str(runs_root))
+    # What the kernel ended up with, printed by a last cell.
+    nb.cells.append(nbformat.v4.new_code_cell("import json\nprint(json.dumps([DATA, EPISODES, SWEEP]))"))
+    for old in _figures(runs_root, "02_sweeps"):
+        old.unlink()
+    before = {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")}
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    out = "".join(o.get("text", "") for o in nb.cells[-1].outputs if o.get("name") == "stdout")
+    assert json.loads(out) == [str(runs_root), 2, SWEEP]
+    # The fixtures' sweep was read (nothing run again, nothing run under the default DATA), its figure saved.
+    assert {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")} == before
+    assert not (tmp_path / "outputs").exists()
+    assert [p.name for p in _figures(runs_root, "02_sweeps")] == ["02_sweeps_success_and_steps.png"]
