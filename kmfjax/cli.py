@@ -178,7 +178,7 @@ def app(cfg: DictConfig) -> dict:
 
 
 #: The hint a bare ``kmfjax`` prints under the help.
-BARE_HINT = "kmfjax: no experiment given, nothing run. Try: kmfjax experiment=smoke (a 20-second check)"
+BARE_HINT = "kmfjax: no experiment given, nothing run. Try: kmfjax experiment=smoke (a check of 35 s on a CPU)"
 
 
 def _config_groups() -> set[str]:

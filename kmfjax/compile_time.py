@@ -2,8 +2,9 @@
 
 ``kmfjax.experiment`` reads it around each chunk of episodes, to say that the first chunk compiles the
 episode program and how long that took, and writes the total into ``summary.json`` (``compile_s``).
-A listener registered once (at import) adds up the durations JAX records: backend compilation,
-jaxpr tracing and lowering, and retrievals from the persistent compilation cache.
+A listener registered once (at import) adds up the durations JAX records: backend compilation (which
+includes a retrieval from the persistent compilation cache where there is one: JAX times
+``compile_or_get_cached`` as a whole), jaxpr tracing and lowering, and those retrievals on their own.
 """
 
 from __future__ import annotations
@@ -37,8 +38,9 @@ jax.monitoring.register_event_duration_secs_listener(_listen)
 
 @dataclasses.dataclass(frozen=True)
 class Totals:
-    """Seconds since the process started: ``compile_s`` (XLA compiling), ``trace_s`` (tracing and lowering
-    to MLIR), ``cache_s`` (loading compiled programs from the persistent cache). Subtract two to time a span."""
+    """Seconds since the process started: ``compile_s`` (XLA compiling, or loading the compiled program from
+    the persistent cache), ``trace_s`` (tracing and lowering to MLIR), ``cache_s`` (the part of ``compile_s``
+    spent loading from the persistent cache). Subtract two to time a span."""
 
     compile_s: float = 0.0
     trace_s: float = 0.0
@@ -49,8 +51,8 @@ class Totals:
 
     @property
     def preparing_s(self) -> float:
-        """Everything but running: tracing, compiling and loading from the cache."""
-        return self.compile_s + self.trace_s + self.cache_s
+        """Everything but running: tracing and compiling (loading from the cache included)."""
+        return self.compile_s + self.trace_s
 
 
 def totals() -> Totals:

@@ -147,9 +147,9 @@ def _run(p: Plan, out: Path, on_start=None, t0: float | None = None) -> dict:
                 spent = compile_time.totals() - before
                 if spent.preparing_s > 1.0 or first:
                     log.info("cell %d (%s): chunk of %d episodes done in %.1f s, %.1f s of it preparing programs "
-                             "(targets, plant, episodes: tracing %.1f s, compiling %.1f s, loading from the compilation "
-                             "cache %.1f s)", cell.index, where, chunk.stop - chunk.start, time.perf_counter() - t_chunk,
-                             spent.preparing_s, spent.trace_s, spent.compile_s, spent.cache_s)
+                             "(targets, plant, episodes: tracing %.1f s, compiling %.1f s, %.1f s of which loading from "
+                             "the compilation cache)", cell.index, where, chunk.stop - chunk.start,
+                             time.perf_counter() - t_chunk, spent.preparing_s, spent.trace_s, spent.compile_s, spent.cache_s)
                 if first:
                     bar.set_postfix_str(where, refresh=False)
                 first = False

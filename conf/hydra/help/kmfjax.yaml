@@ -14,7 +14,7 @@ template: |
          kmfjax -m experiment=NAME key=a,b [...]       a sweep: one run per combination
 
   == Experiments (experiment=NAME) ==
-    smoke         8 episodes: checks an installation (about 20 s on a CPU; 5 of the 8 reach the target)
+    smoke         8 episodes: checks an installation (35 s on 2 CPU cores, 6 s once compiled; healthy: 8/8)
     robustness    1000 episodes: random targets, 3 control points; the paper's robustness test (82%)
     table2        256 episodes: paper Table 2, one control point, 2..9 joints x 32 seeds
     table4        288 episodes: paper Table 4, 3 tasks x 3 control-point arrangements x 32 seeds
