@@ -20,6 +20,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -167,8 +168,9 @@ def app(cfg: DictConfig) -> dict:
         _pin_gpus(hc)
         summary = experiment.run(cfg, out, on_start=None if started else start)
     except Exception as e:
-        # A config error of a job in this process is printed once, by main; others are logged here too.
-        to_main = isinstance(e, ConfigError) and str(hc.launcher.get("_target_", "")).endswith("BasicLauncher")
+        # A config error of a single run is printed once, by main; in a sweep the launcher runs the other jobs
+        # on (Hydra raises the first failure once all have run), and errors are logged here too.
+        to_main = isinstance(e, ConfigError) and hc.mode == RunMode.RUN
         if started:
             _record_failure(out, e, quiet=to_main)
         if to_main:

@@ -107,9 +107,9 @@ _GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
 
 # The longest groups first, so that the workers finish together (measured: each baseline
 # smoke fixture ~3 min, the experiment runs ~4 min, the engine tests ~1 min each; the
-# sharding subprocess, the launcher sweeps, the kill-and-resume run, the reference and the benchmark
-# 1-3 min each).
-_FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_far_targets", "test_notebooks", "test_launchers", "test_resume",
+# sharding subprocess, the CLI subprocesses, the launcher sweeps, the kill-and-resume run, the reference
+# and the benchmark 1-3 min each).
+_FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_cli", "test_far_targets", "test_notebooks", "test_launchers", "test_resume",
           "test_reference", "test_bench", "test_engine", "test_regression", "test_plant")
 
 

@@ -123,11 +123,26 @@ def test_bare_kmfjax_prints_the_help_and_a_hint_and_runs_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+#: ``experiment=smoke`` measured at seed 0 on the CPU (README, "Experiments"): successes of 8 per robot.
+SMOKE_SUCCESSES = {"continuum9": 8, "continuum9_continuous": 8, "arm3": 8, "planar2": 8, "panda7": 8, "arm12": 7,
+                   "snake": 5}
+
+
 @pytest.mark.parametrize("robot", builtin_names())
 def test_smoke_plans_on_every_builtin_robot_with_its_own_sites(robot):
+    assert robot in SMOKE_SUCCESSES  # a new robot gets its measured smoke result in the README too
     cfg = compose(["experiment=smoke", f"robot={robot}"])
     p = plan(cfg)
     assert [c.sites for c in p.cells] == [tuple(p.robots["robot"].sites)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", builtin_names())
+def test_smoke_runs_on_every_builtin_robot_as_the_readme_says(tmp_path, robot):
+    done = _run("kmfjax", "experiment=smoke", f"robot={robot}", "progress=false", f"hydra.run.dir={tmp_path}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["episodes"] == 8 and s["successes"] == SMOKE_SUCCESSES[robot], s["successes"]
 
 
 def test_an_arrangement_made_for_another_robot_suggests_robot_sites():
