@@ -173,6 +173,20 @@ def test_the_readme_own_robot_example_runs_from_a_temporary_folder(tmp_path):
     assert s["robot"] == "myarm" and s["cells"][0]["points"] == ["link2_end", "link4_end"] and s["episodes"] == 8
 
 
+def test_an_mjcf_robot_in_a_folder_of_ones_own_plans_with_its_sites(tmp_path, monkeypatch):
+    """The README's MJCF variant: ``mjcf:`` a path relative to where kmfjax runs, ``sites:`` the file's sites."""
+    from kmfjax.robots.dh import mjcf_from_dh, parse_table
+
+    rows = parse_table([{"d": 0.1, "a": 0.0, "alpha": "pi/2"}, {"a": 0.25, "alpha": 0}, {"a": 0.2, "alpha": 0}])
+    (tmp_path / "myarm.xml").write_text(mjcf_from_dh(rows, name="myarm"))
+    (tmp_path / "myconf" / "robot").mkdir(parents=True)
+    (tmp_path / "myconf" / "robot" / "myarm.yaml").write_text(
+        "name: myarm\nmjcf: myarm.xml\nsites: [link1_end, link3_end]\n")
+    monkeypatch.chdir(tmp_path)
+    p = plan(compose(["experiment=smoke", "robot=myarm", f"hydra.searchpath=[file://{tmp_path / 'myconf'}]"]))
+    assert p.robot_name == "myarm" and p.cells[0].sites == ("link1_end", "link3_end") and p.cells[0].dof == 3
+
+
 def test_kmfjax_show_prints_a_run_and_a_sweep_and_writes_figures(sweep, tmp_path):
     s0 = json.loads((sweep / "0" / "summary.json").read_text())
     one = _run("kmfjax-show", str(sweep / "0"))
