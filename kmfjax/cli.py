@@ -252,15 +252,10 @@ def main(argv=None) -> None:
             if bare:
                 print(BARE_HINT)
             raise
-    except _Refused as r:
-        e = r.args[0]
+    except (_Refused, ConfigError, HydraException, OmegaConfBaseException) as caught:
+        e = caught.args[0] if isinstance(caught, _Refused) else caught
         if verbose or full not in (None, "", "0"):
-            raise e from None
-        _print_error(e)
-        raise SystemExit(2) from None
-    except (ConfigError, HydraException, OmegaConfBaseException) as e:
-        if verbose or full not in (None, "", "0"):
-            raise
+            raise e from (None if e is not caught else e.__cause__)
         _print_error(e)
         raise SystemExit(2) from None
     finally:

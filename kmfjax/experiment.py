@@ -97,7 +97,7 @@ def run(cfg, out_dir, on_start=None) -> dict:
         raise ConfigError(f"hydra.run.dir: {e}") from None
 
 
-def _run(p: Plan, out: Path, on_start=None, t0: float | None = None) -> dict:
+def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
     """``run``'s body, with the run directory's lock held; it reads the plan only."""
     E = p.episodes
     size = min(int(p.engine.chunk_size), E)  # the compiled chunk (run_episodes' own rule)
@@ -110,7 +110,6 @@ def _run(p: Plan, out: Path, on_start=None, t0: float | None = None) -> dict:
             log.info("%s: already complete in %s (manifest.json); nothing to run", p.experiment, out)
             return json.loads((out / "summary.json").read_text())
         store.forget()
-    t0 = time.perf_counter() if t0 is None else t0
     compiled_before = compile_time.totals()
     if on_start is not None:
         on_start()

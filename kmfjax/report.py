@@ -16,8 +16,7 @@ __all__ = ["summary", "paragraph", "paper_comparisons"]
 log = logging.getLogger("kmfjax")
 
 
-def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float | None = None,
-            compile_s: float | None = None) -> dict:
+def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float, compile_s: float) -> dict:
     """The summary of a run's episodes ``ep``: the whole run (success with a Wilson 95% interval, step
     quantiles, failure reasons, throughput) and each cell (with its wall time ``cells_wall``).
 
@@ -46,9 +45,9 @@ def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float | N
         **total,
         "failure_reasons": {str(k): int(v) for k, v in ep["failure_reason"].value_counts().items() if v and k != "none"},
         "final_dist_max_median": float(ep["final_dist_max"].median()),
-        "wall_s": float(wall if run_s is None else run_s),
+        "wall_s": float(run_s),
         "chunks_wall_s": wall,
-        "compile_s": None if compile_s is None else float(compile_s),
+        "compile_s": float(compile_s),
         "episodes_per_s": len(ep) / wall if wall > 0 else float("nan"),
         "controller_steps_per_s": float(ep["steps"].sum()) / wall if wall > 0 else float("nan"),
         "backend": jax.default_backend(),

@@ -59,10 +59,8 @@ def group_table(ep: pd.DataFrame, keys=None) -> pd.DataFrame:
     interval, steps (median, quartiles; failures at the budget), steps of the successes, failures by reason
     and the median final distance."""
     keys = group_keys(ep) if keys is None else list(keys)
-    groups = ep.groupby([ep[k].astype(str) for k in keys], sort=False) if keys else [((), ep)]
     rows = []
-    for values, g in groups:
-        values = values if isinstance(values, tuple) else (values,)
+    for values, g in _groups(ep, keys):
         s = cell_stats(g)
         reasons = g.loc[~g["success"], "failure_reason"].astype(str).value_counts()
         rows.append({**dict(zip(keys, values)), "episodes": s["episodes"],
@@ -75,16 +73,19 @@ def group_table(ep: pd.DataFrame, keys=None) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _label(values: tuple, keys: list[str]) -> str:
-    return ", ".join(f"{k}={v}" for k, v in zip(keys, values)) or "all episodes"
-
-
 def _groups(ep: pd.DataFrame, keys: list[str]):
+    """``(values, episodes)`` per group of ``ep`` by ``keys`` (values as strings, in order of appearance)."""
     if not keys:
-        yield "all episodes", ep
+        yield (), ep
         return
     for values, g in ep.groupby([ep[k].astype(str) for k in keys], sort=False):
-        yield _label(values if isinstance(values, tuple) else (values,), keys), g
+        yield (values if isinstance(values, tuple) else (values,)), g
+
+
+def _labelled(ep: pd.DataFrame, keys: list[str]):
+    """``(label, episodes)`` per group: ``"controller=kmf, sigma=0.03"`` (``"all episodes"`` without keys)."""
+    for values, g in _groups(ep, keys):
+        yield ", ".join(f"{k}={v}" for k, v in zip(keys, values)) or "all episodes", g
 
 
 def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, keys=None) -> list[Path]:
@@ -99,7 +100,7 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
     keys = group_keys(ep) if keys is None else list(keys)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    groups = list(_groups(ep, keys))
+    groups = list(_labelled(ep, keys))
     paths = []
 
     fig, ax = plt.subplots(figsize=(7, 0.45 * len(groups) + 1.2))
@@ -144,7 +145,7 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
         worst = steps.groupby(["run_dir", "cell", "episode", "step"], sort=False)["distance"].max().reset_index()
         info = ep[["run_dir", "cell", "episode", *keys]].drop_duplicates()
         worst = worst.merge(info, on=["run_dir", "cell", "episode"], how="inner")
-        for name, g in _groups(worst, keys):
+        for name, g in _labelled(worst, keys):
             med = g.groupby("step")["distance"].median()
             ax.plot(med.index, med.to_numpy(), label=name)
         ax.set_yscale("log")
