@@ -1,4 +1,4 @@
-# The run config. Every key is declared in kmfjax/schema.py (RunSchema): a typo or
+# The run config. Every key is declared in kmfjax/app/schema.py (RunSchema): a typo or
 # a wrong type fails at start-up with Hydra's message. Choose an experiment with
 # `experiment=table2|table4|robustness|smoke`; see conf/README.md.
 defaults:
@@ -18,7 +18,7 @@ defaults:
   - override hydra/launcher: local
   - override hydra/help: kmfjax
 
-# Hydra's snapshot of the job (.hydra/: config.yaml, hydra.yaml, overrides.yaml) is written by kmfjax.cli.app
+# Hydra's snapshot of the job (.hydra/: config.yaml, hydra.yaml, overrides.yaml) is written by kmfjax.app.cli.app
 # once the run starts (not by Hydra before it), so a command refused at the start leaves a finished run as it was.
 hydra:
   output_subdir: null

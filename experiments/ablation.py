@@ -62,7 +62,7 @@ def run(args) -> None:
             over = VARIANTS[label]
             if not any(o.startswith("controller=") for o in over):
                 over = ["controller=kmf", *over]  # the compare experiment would sweep every controller
-            cmd = [sys.executable, "-m", "kmfjax.cli", "-m", "experiment=compare", *over,
+            cmd = [sys.executable, "-m", "kmfjax.app.cli", "-m", "experiment=compare", *over,
                    f"scenario={','.join(args.scenarios)}", f"seed={args.seeds}", f"episodes={args.episodes}",
                    "progress=false", f"engine.chunk_size={args.episodes}", f"hydra.sweep.dir={out / label}"]
             log = open(out / f"{label}.log", "w")
@@ -77,7 +77,7 @@ def run(args) -> None:
 
 
 def combine(out: Path, labels) -> pd.DataFrame:
-    from kmfjax.results import load
+    from kmfjax.app.results import load
 
     frames = []
     for label in labels:
@@ -94,7 +94,7 @@ def combine(out: Path, labels) -> pd.DataFrame:
 
 
 def wilson(s: int, n: int, z: float = 1.96):
-    from kmfjax.stats import wilson_interval
+    from kmfjax.analysis.stats import wilson_interval
 
     return wilson_interval(s, n, z)
 

@@ -54,11 +54,11 @@ import pandas as pd
 
 from kmfjax import reference
 from kmfjax.dq import dq_dist, dq_rel, sclerp
-from kmfjax.engine import n_iterations, run_episodes
-from kmfjax.experiment import cell_inputs, plan
-from kmfjax.memory import Memory, nearest_fused
-from kmfjax.plant import actuate, observe, poses_at, reset
-from kmfjax.regression import dqreg_command, dqreg_fused
+from kmfjax.engine.rollout import n_iterations, run_episodes
+from kmfjax.app.experiment import cell_inputs, plan
+from kmfjax.control.memory import Memory, nearest_fused
+from kmfjax.sim.plant import actuate, observe, poses_at, reset
+from kmfjax.control.regression import dqreg_command, dqreg_fused
 
 
 def device_name() -> str:
@@ -171,7 +171,7 @@ def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
 def robustness_run(chunk: int, episodes: int = 1000, extra=()) -> tuple[float, float]:
     """``kmfjax experiment=robustness`` in a fresh process: prints and returns ``(wall s, peak RSS MB)``."""
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", "progress=false", f"episodes={episodes}",
+        cmd = [sys.executable, "-m", "kmfjax.app.cli", "experiment=robustness", "progress=false", f"episodes={episodes}",
                f"engine.chunk_size={chunk}", *extra, f"hydra.run.dir={tmp}"]
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -193,13 +193,13 @@ def startup_table(episodes: int, sigmas=(0.01, 0.02, 0.03, 0.04)) -> pd.DataFram
     """Wall times of whole ``kmfjax experiment=robustness episodes=<episodes>`` processes, side by side:
 
     one job with an empty compilation cache (cold) and again with the cache and stored programs it
-    left (warm: ``kmfjax.program_store``, no tracing); the same pair with the stored programs off
+    left (warm: ``kmfjax.engine.program_store``, no tracing); the same pair with the stored programs off
     (``engine.programs=false``: the XLA cache alone, so a warm start traces the programs to look them
     up); and a ``len(sigmas)``-job sweep of ``sigma`` (``-m``, the jobs in one process), cold, with the
     float settings as data (``engine.traced_numbers=true``, one program for every sigma) and compiled
     in as constants (``false``, one program per value). Ratio: each time over the cold single job's.
     """
-    base = [sys.executable, "-m", "kmfjax.cli", "experiment=robustness", f"episodes={episodes}", "progress=false"]
+    base = [sys.executable, "-m", "kmfjax.app.cli", "experiment=robustness", f"episodes={episodes}", "progress=false"]
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

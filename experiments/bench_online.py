@@ -24,10 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from kmfjax import online, robots
-from kmfjax.controller import KMFConfig
-from kmfjax.engine import oracle_assignment
-from kmfjax.plant import make_plant, poses_at
+from kmfjax import online
+from kmfjax.sim import robots
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.engine.rollout import oracle_assignment
+from kmfjax.sim.plant import make_plant, poses_at
 from kmfjax.reference.dq import qmul
 
 SITES = {1: ["link9_end"], 3: ["link3_end", "link6_end", "link9_end"],

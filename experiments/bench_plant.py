@@ -33,8 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kmfjax import robots
-from kmfjax.plant import PlantConfig, actuate, make_plant, observe, reset
+from kmfjax.sim import robots
+from kmfjax.sim.plant import PlantConfig, actuate, make_plant, observe, reset
 
 SITES = ["link3_end", "link6_end", "link9_end"]
 
@@ -126,8 +126,8 @@ def throughput_table(batches, repeats: int):
 
 
 def scenario_table(names, settle_steps: int = 200, horizon: int = 40, step: float = 0.02):
-    from kmfjax import experiment
-    from kmfjax.cli import compose
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
 
     print(f"Scenario plants (continuum9, 3 points): gravity sag at home after {settle_steps} controller steps, and a "
           f"{step} rad step on every joint")

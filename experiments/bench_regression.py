@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 import kmfjax.dq as kd
-from kmfjax.regression import RegressionConfig, dqreg
+from kmfjax.control.regression import RegressionConfig, dqreg
 
 
 def make_problems(seed: int, n: int, k: int = 4, angle: float = 0.1, trans: float = 0.01, weight: float = 1.5):

@@ -15,8 +15,8 @@ import argparse
 
 import pandas as pd
 
-from kmfjax.compare import comparison_table, wide_table
-from kmfjax.results import load
+from kmfjax.analysis.compare import comparison_table, wide_table
+from kmfjax.app.results import load
 
 
 def main(argv=None):

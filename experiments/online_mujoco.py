@@ -29,8 +29,9 @@ import kmfjax  # noqa: F401  (sets the CPU XLA flags before JAX starts)
 import mujoco
 import numpy as np
 
-from kmfjax import online, robots
-from kmfjax.controller import KMFConfig
+from kmfjax import online
+from kmfjax.sim import robots
+from kmfjax.control.kmf import KMFConfig
 from kmfjax.reference.dq import dq_dist, dq_from_mujoco
 
 SITES = ["link3_end", "link6_end", "link9_end"]

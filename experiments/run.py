@@ -7,7 +7,8 @@
 import hydra
 
 import kmfjax  # noqa: F401  (CPU XLA flags before JAX starts)
-from kmfjax import cli, schema
+from kmfjax.app import cli
+from kmfjax.app import schema
 
 schema.register()
 

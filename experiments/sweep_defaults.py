@@ -18,12 +18,12 @@ import kmfjax  # noqa: F401
 import jax
 import numpy as np
 
-from kmfjax import robots
-from kmfjax.controller import KMFConfig
-from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
-from kmfjax.plant import PlantConfig, make_plant
-from kmfjax.stats import wilson_interval
-from kmfjax.targets import random_tasks
+from kmfjax.sim import robots
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
+from kmfjax.sim.plant import PlantConfig, make_plant
+from kmfjax.analysis.stats import wilson_interval
+from kmfjax.sim.targets import random_tasks
 
 
 def _value(text: str):

@@ -1,42 +1,53 @@
 """kmfjax: a JAX batch experiment engine for the kinematic-model-free controller.
 
-The public surface is re-exported here; see ``kmfjax.dq`` for the
-dual-quaternion kernels (quaternions ``[w, x, y, z]``, DQs ``[real, dual]``).
-The experiment layer (``compose``, ``run_experiment``, ``load``, ``jobs``,
-``ensure_run``) and the modules that import MuJoCo and Hydra are loaded on
-first use, so ``import kmfjax`` stays quick.
+The package is laid out in layers, each importing only those below it (``docs/architecture.md``;
+``tests/test_layers.py`` checks it):
+
+- ``kmfjax.dq``: the dual-quaternion kernels (quaternions ``[w, x, y, z]``, DQs ``[real, dual]``);
+- ``kmfjax.control``: the controller interface, the episode contract and the controllers;
+- ``kmfjax.sim``: robots, the MJX plant, the tracker, tasks;
+- ``kmfjax.engine``: the batched episode engine and its compiled programs;
+- ``kmfjax.analysis``: statistics and tables of episodes;
+- ``kmfjax.app``: configs, the run loop, run directories, the command-line tools;
+
+beside them ``kmfjax.online`` (a controller in a real loop) and ``kmfjax.reference`` (the
+sequential NumPy reference the engine is tested against). What a user needs is re-exported here;
+the layers that import MuJoCo and Hydra load on first use, so ``import kmfjax`` stays quick.
 """
 
 import importlib
 
-from . import _xla_flags  # noqa: F401  (must run before JAX starts a backend)
-from . import dq, regression
-from .dq import *  # noqa: F401,F403  (curated by kmfjax.dq.__all__)
-from .dq import __all__ as _dq_all
-from .regression import RegressionConfig, dqreg, dqreg_fused
+from kmfjax import _xla_flags  # noqa: F401  (must run before JAX starts a backend)
+from kmfjax import dq
+from kmfjax.dq import *  # noqa: F401,F403  (curated by kmfjax.dq.__all__)
+from kmfjax.dq import __all__ as _dq_all
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 # name -> (module, attribute or None for the module itself)
 _LAZY = {
-    "compose": ("kmfjax.cli", "compose"),
-    "ensure_run": ("kmfjax.cli", "ensure_run"),
-    "run_experiment": ("kmfjax.experiment", "run"),
-    "load": ("kmfjax.results", "load"),
-    "jobs": ("kmfjax.job_status", "jobs"),
-    "ConfigError": ("kmfjax.schema", "ConfigError"),
-    "robots": ("kmfjax.robots", None),
-    "plant": ("kmfjax.plant", None),
-    "targets": ("kmfjax.targets", None),
-    "controller": ("kmfjax.controller", None),
+    # the controller interface
+    "Controller": ("kmfjax.control.registry", "Controller"),
+    "register": ("kmfjax.control.registry", "register"),
+    # the engine
+    "EngineConfig": ("kmfjax.engine.rollout", "EngineConfig"),
+    "run_episodes": ("kmfjax.engine.rollout", "run_episodes"),
+    # runs from configs
+    "compose": ("kmfjax.app.cli", "compose"),
+    "run": ("kmfjax.app.experiment", "run"),
+    "run_experiment": ("kmfjax.app.experiment", "run"),
+    "ensure_run": ("kmfjax.app.cli", "ensure_run"),
+    "load": ("kmfjax.app.results", "load"),
+    "jobs": ("kmfjax.app.job_status", "jobs"),
+    "ConfigError": ("kmfjax.app.schema", "ConfigError"),
+    # the layers and the modules beside them
+    "control": ("kmfjax.control", None),
+    "sim": ("kmfjax.sim", None),
     "engine": ("kmfjax.engine", None),
-    "experiment": ("kmfjax.experiment", None),
-    "results": ("kmfjax.results", None),
-    "paper": ("kmfjax.paper", None),
-    "stats": ("kmfjax.stats", None),
-    "baselines": ("kmfjax.baselines", None),
-    "reference": ("kmfjax.reference", None),
+    "analysis": ("kmfjax.analysis", None),
+    "app": ("kmfjax.app", None),
     "online": ("kmfjax.online", None),
+    "reference": ("kmfjax.reference", None),
 }
 
 
@@ -45,7 +56,8 @@ def __getattr__(name):
         module, attr = _LAZY[name]
         mod = importlib.import_module(module)
         return mod if attr is None else getattr(mod, attr)
-    raise AttributeError(f"module 'kmfjax' has no attribute {name!r}")
+    raise AttributeError(f"module 'kmfjax' has no attribute {name!r} (the modules moved into layers in 0.2.0: "
+                         f"see CHANGELOG.md)")
 
 
-__all__ = ["dq", "regression", "RegressionConfig", "dqreg", "dqreg_fused", "__version__", *_dq_all, *_LAZY]
+__all__ = ["dq", "__version__", *_dq_all, *_LAZY]

@@ -51,7 +51,7 @@ def _flag_name(flag: str) -> str:
 
 
 def _backends_started() -> bool:
-    from ._compat import jax_backends_started
+    from kmfjax._compat import jax_backends_started
 
     return jax_backends_started()
 

@@ -1,6 +1,6 @@
 """One robot in a real loop: a registered controller called one step at a time, NumPy in and out.
 
-The engine runs a controller's pure ``init``/``step`` (``kmfjax.registry``) under ``vmap`` and
+The engine runs a controller's pure ``init``/``step`` (``kmfjax.control.registry``) under ``vmap`` and
 ``lax.scan`` against an MJX plant. ``Controller`` runs the same two functions for a single robot
 whose poses come from elsewhere (a tracker, another simulator): no second implementation.
 
@@ -21,7 +21,7 @@ whose poses come from elsewhere (a tracker, another simulator): no second implem
 
 Units: metres and radians; the commands ``b (m,)`` are joint increments (rad, or m for a
 prismatic joint). A point the tracker lost this frame is a row of NaN (every format): the
-controller holds it as in the engine's dropout rule (``kmfjax.termination``). A pose of the
+controller holds it as in the engine's dropout rule (``kmfjax.control.termination``). A pose of the
 wrong shape, a non-finite value beside finite ones, a quaternion whose norm is not 1 within
 ``UNIT_TOL`` or a matrix that is not a rotation fails with a message naming the row.
 
@@ -44,9 +44,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .episode import DONE, PHASES, REASONS
-from .reference import dq as rdq
-from .registry import build, spec_of
+from kmfjax.control.episode import DONE, PHASES, REASONS
+from kmfjax.control.registry import build, spec_of
 
 __all__ = ["Controller", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
 
@@ -54,6 +53,26 @@ FORMATS = ("dq", "pose", "matrix")
 QUAT_ORDERS = ("wxyz", "xyzw")
 #: How far from 1 a quaternion's norm (or from orthonormal a rotation matrix) may be.
 UNIT_TOL = 1e-3
+
+
+def _pose_dq(t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``(n, 8)`` unit DQs ``[r, 1/2 (0, t) r]`` from positions ``t (n, 3)`` and unit quaternions ``r (n, 4)``
+    (``[w, x, y, z]``), on the host in float64 (the engine's ``kmfjax.dq`` layout)."""
+    w, v = r[:, :1], r[:, 1:]
+    dual_w = -np.sum(t * v, axis=1, keepdims=True)
+    dual_v = w * t + np.cross(t, v)
+    return np.concatenate([r, 0.5 * dual_w, 0.5 * dual_v], axis=1)
+
+
+def _matrix_dq(t: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``(n, 8)`` unit DQs from positions ``t (n, 3)`` and rotation matrices ``R (n, 3, 3)`` (C MuJoCo's
+    ``mju_mat2Quat`` for the quaternion)."""
+    import mujoco
+
+    quat = np.empty((len(t), 4))
+    for i in range(len(t)):
+        mujoco.mju_mat2Quat(quat[i], np.ascontiguousarray(R[i], dtype=np.float64).reshape(9))
+    return _pose_dq(t, quat)
 
 
 def _check_rows(x: np.ndarray, what: str, n: int | None, row_shape: tuple, fmt: str) -> np.ndarray:
@@ -109,11 +128,11 @@ def to_dq(poses, format: str = "dq", quat_order: str | None = None, n: int | Non
             i = int(np.flatnonzero(wrong)[0])
             raise ValueError(f"{what}[{i}] is not a rigid transform: its 3x3 block must be a rotation "
                              f"(|R^T R - I| = {err[i]:.3g}, det = {det[i]:.3g}) and its last row 0 0 0 1")
-        return np.where(ok[:, None], rdq.dq_from_mujoco(np.where(ok[:, None], t, 0.0),
+        return np.where(ok[:, None], _matrix_dq(np.where(ok[:, None], t, 0.0),
                                                         np.where(ok[:, None, None], R, np.eye(3))), np.nan)
     q = np.where(ok[:, None], q, [1.0, 0.0, 0.0, 0.0])
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    return np.where(ok[:, None], rdq.pose_dq(np.where(ok[:, None], t, 0.0), q), np.nan)
+    return np.where(ok[:, None], _pose_dq(np.where(ok[:, None], t, 0.0), q), np.nan)
 
 
 def _unit(norm, ok, what, name):
@@ -135,7 +154,7 @@ class Controller:
         needs it (KMF with ``discovery="oracle"``); ``None`` with ``discovery="probe"``.
       key: an int seed or a ``jax.random`` key (KMF's dither and probes).
       tracker_noise: ``(position std m, rotation std rad)`` of the tracker, used by the shared
-        termination (``kmfjax.termination``).
+        termination (``kmfjax.control.termination``).
       settles: ``True`` if the servos take time to reach a command (the termination then waits).
       dtype: the controller's arithmetic (float64 needs JAX's x64 mode).
     """
@@ -218,7 +237,7 @@ class Controller:
 
     @property
     def reason(self) -> str:
-        """Why it stopped (``kmfjax.episode.REASONS``): ``"none"`` while running or on success."""
+        """Why it stopped (``kmfjax.control.episode.REASONS``): ``"none"`` while running or on success."""
         return REASONS[int(self.state.reason)]
 
     @property

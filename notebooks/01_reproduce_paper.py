@@ -22,7 +22,7 @@
 # Every figure is also saved as a PNG under `DATA/figures/`.
 #
 # The paper reports single runs; we report medians and quartiles over seeds and
-# success rates with Wilson 95% intervals (`kmfjax.paper` documents the columns).
+# success rates with Wilson 95% intervals (`kmfjax.analysis.paper` documents the columns).
 
 # %% tags=["parameters"]
 DATA = "outputs/notebooks"  # where the runs are (or will be) written
@@ -35,8 +35,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
-from kmfjax.notebook import parameters, save_figure
-from kmfjax.paper import censored_steps, format_table, paper_table, points_table
+from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.analysis.paper import censored_steps, format_table, paper_table, points_table
 
 DATA, EPISODES = parameters(DATA=DATA, EPISODES=EPISODES).values()
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
@@ -95,7 +95,7 @@ plt.show()
 # is the same task with the same controller key, so the arrangements are compared seed by seed:
 # `diff` is the median of the paired step differences (more points minus fewer; failures at the
 # budget) with a bootstrap 95% interval, `p` the Wilcoxon signed-rank test
-# (`kmfjax.paper.points_table`). The boxes show the paired differences.
+# (`kmfjax.analysis.paper.points_table`). The boxes show the paired differences.
 
 # %%
 pts = points_table(episodes["table4"])

@@ -37,8 +37,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 import kmfjax
-from kmfjax.notebook import parameters, save_figure
-from kmfjax.paper import cell_stats
+from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.analysis.paper import cell_stats
 
 DATA, EPISODES, SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP).values()
 episodes = 200 if EPISODES is None else int(EPISODES)

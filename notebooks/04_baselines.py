@@ -35,8 +35,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
-from kmfjax.compare import comparison_table, wide_table
-from kmfjax.notebook import parameters, save_figure
+from kmfjax.analysis.compare import comparison_table, wide_table
+from kmfjax.app.notebook import parameters, save_figure
 
 DATA, EPISODES, SWEEP, NOISE_SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP,
                                                 NOISE_SWEEP=NOISE_SWEEP).values()
@@ -96,7 +96,7 @@ plt.show()
 # rotation noise in lockstep (0.5 degrees per mm); bands are Wilson 95% intervals.
 
 # %%
-from kmfjax.stats import wilson_interval
+from kmfjax.analysis.stats import wilson_interval
 
 noise_dir = kmfjax.ensure_run(Path(DATA) / "noise", ["experiment=noise_sweep", *size, *NOISE_SWEEP], multirun=True)
 noise = kmfjax.load(noise_dir)

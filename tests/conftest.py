@@ -65,8 +65,8 @@ def runs_root(tmp_path_factory):
 @pytest.fixture(scope="session")
 def paper_runs(runs_root):
     """``{experiment: (cfg, summary)}`` for every experiment file at the SMALL size."""
-    from kmfjax import experiment
-    from kmfjax.cli import compose
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
 
     out = {}
     for name in ("table2", "table4", "robustness", "smoke", "compare", "noise_sweep", "far"):
@@ -85,7 +85,7 @@ def _multirun(overrides, sweep_dir):
     """``kmfjax -m <overrides>`` in this process (the compiled functions are shared)."""
     import sys
 
-    from kmfjax import cli
+    from kmfjax.app import cli
 
     argv = sys.argv
     sys.argv = ["kmfjax", "-m", *overrides, f"hydra.sweep.dir={sweep_dir}"]

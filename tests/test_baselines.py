@@ -11,15 +11,17 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kmfjax import experiment, robots
-from kmfjax.baselines import BroydenConfig, DLSConfig, model_jacobian, twist
-from kmfjax.cli import compose
-from kmfjax.controller import KMFConfig
+from kmfjax.app import experiment
+from kmfjax.sim import robots
+from kmfjax.control.baselines import BroydenConfig, DLSConfig, twist
+from kmfjax.sim.plant import jacobian as model_jacobian
+from kmfjax.app.cli import compose
+from kmfjax.control.kmf import KMFConfig
 from kmfjax.dq import dq_from_pose
-from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
-from kmfjax.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
-from kmfjax.robots.registry import conf_dir
-from kmfjax.targets import random_tasks
+from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
+from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
+from kmfjax._config_paths import conf_dir
+from kmfjax.sim.targets import random_tasks
 
 SCENARIOS = sorted(p.stem for p in (conf_dir() / "scenario").glob("*.yaml"))
 # Smoke size for the baselines: the default budget, 2 episodes per chunk, so each
@@ -242,7 +244,7 @@ def test_noise_and_gravity_really_change_the_plant():
     # Tracker noise: the engine is configured with it, and observations differ from the truth.
     eng = _plan("tracker_noise").engine
     assert (eng.noise_pos, eng.noise_rot) == (0.001, 0.005)
-    from kmfjax.tracker import noisy as _noisy
+    from kmfjax.sim.tracker import noisy as _noisy
 
     obs = observe(p0, s0)
     noisy = _noisy(obs, jax.random.key(0), jnp.asarray([eng.noise_pos, eng.noise_rot]))

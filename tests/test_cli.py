@@ -16,11 +16,12 @@ from pathlib import Path
 import pytest
 from conftest import SMALL
 
-from kmfjax import cli
-from kmfjax.cli import compose
-from kmfjax.plan import CHUNK_SIZES, default_chunk_size, plan
-from kmfjax.robots.registry import builtin_names, conf_dir
-from kmfjax.schema import ConfigError
+from kmfjax.app import cli
+from kmfjax.app.cli import compose
+from kmfjax.app.plan import CHUNK_SIZES, default_chunk_size, plan
+from kmfjax._config_paths import conf_dir
+from kmfjax.sim.robots.registry import builtin_names
+from kmfjax.app.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -175,7 +176,7 @@ def test_the_readme_own_robot_example_runs_from_a_temporary_folder(tmp_path):
 
 def test_an_mjcf_robot_in_a_folder_of_ones_own_plans_with_its_sites(tmp_path, monkeypatch):
     """The README's MJCF variant: ``mjcf:`` a path relative to where kmfjax runs, ``sites:`` the file's sites."""
-    from kmfjax.robots.dh import mjcf_from_dh, parse_table
+    from kmfjax.sim.robots.dh import mjcf_from_dh, parse_table
 
     rows = parse_table([{"d": 0.1, "a": 0.0, "alpha": "pi/2"}, {"a": 0.25, "alpha": 0}, {"a": 0.2, "alpha": 0}])
     (tmp_path / "myarm.xml").write_text(mjcf_from_dh(rows, name="myarm"))
@@ -206,7 +207,7 @@ def test_kmfjax_show_prints_a_run_and_a_sweep_and_writes_figures(sweep, tmp_path
 def test_the_run_log_holds_its_records_until_the_run_starts(tmp_path):
     import logging
 
-    from kmfjax.run_log import RunFileHandler
+    from kmfjax.app.run_log import RunFileHandler
 
     h = RunFileHandler(tmp_path / "run.log")
     rec = logging.LogRecord("kmfjax", logging.INFO, __file__, 1, "held", None, None)

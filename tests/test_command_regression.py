@@ -13,7 +13,7 @@ from scipy.optimize import least_squares, minimize
 from dqref import dq_dist as np_dist
 from dqref import dqlc as np_dqlc
 from dqref import near_identity_pose
-from kmfjax.regression import RegressionConfig, command_lift, dqreg_command, robust_weights
+from kmfjax.control.regression import RegressionConfig, command_lift, dqreg_command, robust_weights
 
 CFG = RegressionConfig()
 

@@ -1,10 +1,10 @@
-"""kmfjax.compare: the side-by-side table splits rows by a swept target range (experiment=far)."""
+"""kmfjax.analysis.compare: the side-by-side table splits rows by a swept target range (experiment=far)."""
 
 from __future__ import annotations
 
 import pandas as pd
 
-from kmfjax.compare import comparison_table, wide_table
+from kmfjax.analysis.compare import comparison_table, wide_table
 
 
 def _episodes(q_ranges):

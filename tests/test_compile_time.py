@@ -1,11 +1,11 @@
-"""kmfjax.compile_time adds up JAX's own compile and trace events, and nothing when nothing compiles."""
+"""kmfjax.engine.compile_time adds up JAX's own compile and trace events, and nothing when nothing compiles."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from kmfjax import compile_time
+from kmfjax.engine import compile_time
 
 
 def test_a_new_program_adds_compile_and_trace_time_and_a_cached_call_adds_none():

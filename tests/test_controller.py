@@ -2,7 +2,7 @@
 
 The plant is a planar arm of ``M`` revolute joints about z with link lengths ``L``; control point ``i``
 is the end of link ``SITES[i]``, its pose the DQ of the rotation ``sum(q[:SITES[i]])`` about z and the
-position of that link's end. The controllers are run through the ``kmfjax.registry`` interface, in a
+position of that link's end. The controllers are run through the ``kmfjax.control.registry`` interface, in a
 ``lax.scan`` like the engine's (kinematic plant, exact tracker), so the same loop serves KMF and Broyden.
 """
 
@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kmfjax import registry
-from kmfjax.baselines import BroydenConfig
-from kmfjax.controller import EXPLORE_MARGIN, KMFConfig
+from kmfjax.control import registry
+from kmfjax.control.baselines import BroydenConfig
+from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig
 from kmfjax.dq import dq_dist, dq_from_pose
-from kmfjax.episode import DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE
+from kmfjax.control.episode import DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE
 
 M = 3
 L = np.asarray([0.35, 0.3, 0.25])

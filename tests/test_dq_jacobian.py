@@ -12,7 +12,7 @@ import pytest
 import kmfjax.dq as kd
 from dqref import near_identity_pose, random_pose, random_quat
 from kmfjax.reference import dq as ref
-from kmfjax.regression import _residual_and_jacobian
+from kmfjax.control.regression import _residual_and_jacobian
 
 
 def _ref_rel(D, Q, w):

@@ -10,13 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kmfjax import robots
-from kmfjax.controller import DONE, EXPLORE_MARGIN, REASONS, KMFConfig, exploration_steps
-from kmfjax.engine import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
-from kmfjax.traced import structure
-from kmfjax.plant import PlantConfig, make_plant
-from kmfjax.results import episodes_frame, steps_frame
-from kmfjax.targets import named_task, random_tasks, stack_tasks
+from kmfjax.sim import robots
+from kmfjax.control.kmf import DONE, EXPLORE_MARGIN, REASONS, KMFConfig, exploration_steps
+from kmfjax.engine.rollout import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
+from kmfjax.engine.traced import structure
+from kmfjax.sim.plant import PlantConfig, make_plant
+from kmfjax.app.results import episodes_frame, steps_frame
+from kmfjax.sim.targets import named_task, random_tasks, stack_tasks
 
 ARRANGEMENTS = {1: ["link9_end"], 2: ["link5_end", "link9_end"], 3: ["link3_end", "link6_end", "link9_end"]}
 CFG = KMFConfig()
@@ -39,7 +39,7 @@ def test_controller_never_sees_the_plant():
     assert not {"joint_positions", "Plant", "PlantState"} & imported
     import inspect
 
-    from kmfjax import controller
+    from kmfjax.control import kmf as controller
 
     assert list(inspect.signature(controller.step).parameters) == ["config", "state", "observation", "targets"]
 
@@ -150,8 +150,8 @@ def test_engine_input_errors(three):
 def test_per_episode_robot_variants_and_a_numerical_fault():
     """A batch of robot variants (different link lengths) equals running each variant alone; a
     variant whose simulation turns NaN fails as ``numerical`` and leaves the others untouched."""
-    from kmfjax.engine import stack_plants
-    from kmfjax.targets import joint_task
+    from kmfjax.engine.rollout import stack_plants
+    from kmfjax.sim.targets import joint_task
 
     cfg = KMFConfig(budget=40)
     variants, tasks = [], []

@@ -15,12 +15,13 @@ from conftest import SMALL, SWEEP
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
-from kmfjax import experiment, results
-from kmfjax.cli import compose
-from kmfjax.paper import cell_stats
-from kmfjax.robots.registry import conf_dir
-from kmfjax.schema import ConfigError
-from kmfjax.stats import wilson_interval
+from kmfjax.app import experiment
+from kmfjax.app import results
+from kmfjax.app.cli import compose
+from kmfjax.analysis.paper import cell_stats
+from kmfjax._config_paths import conf_dir
+from kmfjax.app.schema import ConfigError
+from kmfjax.analysis.stats import wilson_interval
 
 EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml"))
 
@@ -261,7 +262,7 @@ def test_compare_multirun_and_table(compare_run, capsys):
 
 
 def test_compilation_cache_folder_is_set_unless_one_is_given(tmp_path):
-    code = ("import sys, jax; from kmfjax.experiment import use_compilation_cache; "
+    code = ("import sys, jax; from kmfjax.app.experiment import use_compilation_cache; "
             "arg = None if sys.argv[1] == '-' else sys.argv[1]; "
             "print(use_compilation_cache(arg)); print(jax.config.jax_compilation_cache_dir)")
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kmfjax import experiment
-from kmfjax.cli import compose
+from kmfjax.app import experiment
+from kmfjax.app.cli import compose
 
 
 def test_table4_task3_three_points_reaches(tmp_path):

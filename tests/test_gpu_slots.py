@@ -1,4 +1,4 @@
-"""GPU claims of the joblib launcher's workers (kmfjax.gpu_slots), with made-up GPU lists."""
+"""GPU claims of the joblib launcher's workers (kmfjax.app.gpu_slots), with made-up GPU lists."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import textwrap
 
 import pytest
 
-from kmfjax import gpu_slots
+from kmfjax.app import gpu_slots
 
 # A process that claims GPUs, reports them, and holds them until its stdin closes.
 HOLDER = textwrap.dedent("""
     import os, sys
-    from kmfjax import gpu_slots
+    from kmfjax.app import gpu_slots
     try:
         got = gpu_slots.pin(int(sys.argv[2]), lock_dir=sys.argv[1])
     except RuntimeError as e:
@@ -93,7 +93,7 @@ def test_jobs_at_once_is_the_joblib_default_n_jobs(monkeypatch):
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "")
     monkeypatch.delenv(gpu_slots.GPUS_PER_JOB_ENV)
     assert gpu_slots.jobs_at_once(2) == 2
-    from kmfjax.cli import compose
+    from kmfjax.app.cli import compose
 
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1,2")
     assert compose(["hydra/launcher=joblib"], return_hydra=True).hydra.launcher.n_jobs == 3

@@ -1,12 +1,12 @@
-"""Sweeps through Hydra's launchers (conf/hydra/launcher/), combined by ``kmfjax.results.load``.
+"""Sweeps through Hydra's launchers (conf/hydra/launcher/), combined by ``kmfjax.app.results.load``.
 
 Each sweep runs the ``kmfjax`` command in a subprocess at the suite's smoke size, so its jobs
 load the episode program the other tests compiled from the session's compilation cache
 (conftest.py). joblib runs the jobs in 2 worker processes; ``submitit_local`` runs every job
 in a process of its own through submitit, the code path of ``hydra/launcher=slurm``. The
 failed-job test runs the basic launcher in the test process (the way a failing job is
-recorded and reported does not depend on the launcher: ``kmfjax.cli.app`` writes
-``error.json`` and ``kmfjax.job_status`` reads the run directories).
+recorded and reported does not depend on the launcher: ``kmfjax.app.cli.app`` writes
+``error.json`` and ``kmfjax.app.job_status`` reads the run directories).
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from kmfjax import job_status, results
+from kmfjax.app import job_status
+from kmfjax.app import results
 
 from conftest import SMALL, _multirun
 
@@ -28,7 +29,7 @@ SEEDS = ["seed=0,1,2,3"]
 
 
 def _sweep(sweep_dir, *overrides, check=True):
-    cmd = [sys.executable, "-m", "kmfjax.cli", "-m", "experiment=robustness", *SMALL, *overrides,
+    cmd = [sys.executable, "-m", "kmfjax.app.cli", "-m", "experiment=robustness", *SMALL, *overrides,
            f"hydra.sweep.dir={sweep_dir}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     if check and proc.returncode != 0:
@@ -135,7 +136,7 @@ def test_slurm_launcher_submits_an_array_with_the_overridden_settings(tmp_path):
         f.chmod(0o755)
     copy, d = tmp_path / "submitted.sh", tmp_path / "slurm"
     env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "SBATCH_COPY": str(copy)}
-    cmd = [sys.executable, "-m", "kmfjax.cli", "-m", "hydra/launcher=slurm", "hydra.launcher.partition=gpu",
+    cmd = [sys.executable, "-m", "kmfjax.app.cli", "-m", "hydra/launcher=slurm", "hydra.launcher.partition=gpu",
            "hydra.launcher.gpus_per_task=2", "hydra.launcher.timeout_min=120", "hydra.launcher.array_parallelism=3",
            "experiment=smoke", *SEEDS, f"hydra.sweep.dir={d}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)

@@ -9,7 +9,7 @@ import pytest
 
 from dqref import dq_dist as np_dist
 from dqref import random_pose
-from kmfjax.memory import init_memory, nearest, nearest_fused, push
+from kmfjax.control.memory import init_memory, nearest, nearest_fused, push
 
 
 def _filled(rng, capacity, pushes, n=3, m=5):

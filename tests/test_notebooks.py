@@ -1,5 +1,5 @@
 """Every notebook executes end to end at a small size (nbclient), on runs the fixtures wrote, and saves its
-figures; their parameters also come from the environment or a parameters file (``kmfjax.notebook``)."""
+figures; their parameters also come from the environment or a parameters file (``kmfjax.app.notebook``)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def test_the_notebooks_exist():
 def test_parameters_come_from_the_environment_and_a_file(tmp_path, capsys):
     from matplotlib.figure import Figure
 
-    from kmfjax.notebook import parameters, save_figure
+    from kmfjax.app.notebook import parameters, save_figure
 
     defaults = {"DATA": "outputs/notebooks", "EPISODES": None, "SWEEP": ["controller.k=8,12"]}
     assert parameters(env={}, **defaults) == defaults
@@ -105,7 +105,7 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
     # The runs the fixtures wrote are read, not run again.
     assert {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")} == before
     # Every figure it showed was saved as a PNG next to the data: DATA/figures/<notebook>_<name>.png (and
-    # every one saved was shown: kmfjax.render draws off pyplot, so the kernel keeps its inline backend).
+    # every one saved was shown: kmfjax.app.render draws off pyplot, so the kernel keeps its inline backend).
     saved = _figures(runs_root, name)
     assert len(saved) == images, f"{images} figures shown, {[p.name for p in saved]} saved"
     assert all(p.read_bytes().startswith(b"\x89PNG") for p in saved)

@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kmfjax import online, robots
-from kmfjax.baselines import DLSConfig
-from kmfjax.controller import KMFConfig
-from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
-from kmfjax.plant import make_plant, poses_at
+from kmfjax import online
+from kmfjax.sim import robots
+from kmfjax.control.baselines import DLSConfig
+from kmfjax.control.episode import EXPLOIT
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
+from kmfjax.sim.plant import make_plant, poses_at
 from kmfjax.reference.dq import translation
-from kmfjax.targets import random_tasks
+from kmfjax.sim.targets import random_tasks
 
 CFG = KMFConfig(budget=25)
 
@@ -43,31 +45,50 @@ def _step(ctrl, poses, targets, name):
     return ctrl.step(poses[name][0], targets[name][0], format=fmt, quat_order=poses[name][1])
 
 
-def test_the_online_controller_gives_the_engines_commands(planar):
-    """The engine's traced episode, replayed: each frame's poses (computed from the traced joints)
-    go into the online controller, which must send the engine's commands (to float rounding: the
-    poses come from another program, so the last bits may differ) and stop at the same step."""
-    plant, S = planar
-    tasks = random_tasks(plant, jax.random.key(3), 4, -0.6, 0.6)
-    key = jax.random.key(0)
-    res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=4, trace=True))
-    pose = jax.jit(poses_at)
-    checked = 0
-    for e in range(4):
-        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=jax.random.fold_in(key, e))
-        q = np.asarray(tasks.start_q[e])
-        targets = np.asarray(tasks.targets[e])
-        for i in range(int(res["steps"][e]) + 1):
-            b = ctrl.step(np.asarray(pose(plant, jnp.asarray(q, jnp.float32))), targets)
-            np.testing.assert_allclose(b, res["trace"]["b"][e, i], atol=2e-5, err_msg=f"episode {e} step {i}")
-            assert int(ctrl.info["phase"]) == int(res["trace"]["phase"][e, i]), (e, i)
-            q = np.asarray(res["trace"]["q"][e, i])
-            checked += 1
-            if ctrl.done:
-                break
-        assert ctrl.done and ctrl.success == bool(res["success"][e]) and ctrl.reason == "none"
-        assert int(ctrl.state.steps) == int(res["steps"][e])
-    assert checked > 20 and res["success"].all()
+def test_the_online_controller_gives_the_engines_commands():
+    """The engine's traced episode, replayed: each frame's observation (the engine's trace keeps what
+    the tracker gave the controller) goes into the online controller, which must send the engine's
+    commands and stop at the same step.
+
+    The two run the same ``init``/``step`` in different compiled programs (the engine's inside
+    ``vmap(scan)``, the online one alone), whose last bits may differ. Before the first exploitation
+    step there is no regression: the commands are the same bits. From there on the command
+    regression amplifies a last-bit difference (measured on these 8 episodes: 1 ulp of the command
+    at the first exploitation step, 2.1e-5 rad one step later in float32, against a command of
+    0.11 rad; 4.3e-9 rad at most in float64). The test therefore runs in float64 and allows 1e-6
+    rad: more than 200 times the largest difference measured, and far below what a wrong command
+    gives (a tenth of a step, about 1e-2 rad). In float32 the same growth reached the old tolerance
+    (2e-5) on another machine.
+    """
+    with jax.enable_x64(True):
+        robot = robots.make("planar2")
+        plant = make_plant(robot)
+        S = oracle_assignment(robot, plant)
+        tasks = random_tasks(plant, jax.random.key(3), 8, -0.6, 0.6)
+        key = jax.random.key(0)
+        res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True, dtype="float64"))
+        tr = res["trace"]
+        exact = inexact = 0
+        for e in range(8):
+            ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S),
+                                     key=jax.random.fold_in(key, e), dtype=jnp.float64)
+            targets = np.asarray(tasks.targets[e])
+            regressed = False
+            for i in range(int(res["steps"][e]) + 1):
+                b = ctrl.step(np.asarray(tr["obs"][e, i]), targets)
+                assert int(ctrl.info["phase"]) == int(tr["phase"][e, i]), (e, i)
+                regressed |= int(tr["phase"][e, i]) == EXPLOIT
+                if regressed:
+                    np.testing.assert_allclose(b, tr["b"][e, i], rtol=0, atol=1e-6, err_msg=f"episode {e} step {i}")
+                    inexact += 1
+                else:
+                    np.testing.assert_array_equal(b, tr["b"][e, i], err_msg=f"episode {e} step {i}")
+                    exact += 1
+                if ctrl.done:
+                    break
+            assert ctrl.done and ctrl.success == bool(res["success"][e]) and ctrl.reason == "none"
+            assert int(ctrl.state.steps) == int(res["steps"][e])
+        assert exact > 20 and inexact > 20 and res["success"].all()
 
 
 def test_every_pose_format_gives_the_same_command(planar):

@@ -76,7 +76,7 @@ def _own_conf(where: Path) -> Path:
 def _kmfjax(site: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(site)}
     env.pop("KMFJAX_CONF_DIR", None)
-    return subprocess.run([sys.executable, "-m", "kmfjax.cli", *args], cwd=cwd, env=env, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "kmfjax.app.cli", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=900)
 
 
@@ -93,7 +93,7 @@ def test_the_installed_package_runs_from_any_directory_with_configs_of_ones_own(
     own = _own_conf(tmp_path / "my_conf")
     work = tmp_path / "work"
     work.mkdir()
-    where = subprocess.run([sys.executable, "-c", "import kmfjax, kmfjax.robots as r; print(kmfjax.__file__); "
+    where = subprocess.run([sys.executable, "-c", "import kmfjax, kmfjax.sim.robots as r; print(kmfjax.__file__); "
                             "print(r.conf_dir())"], cwd=work, env={**os.environ, "PYTHONPATH": str(site)},
                            capture_output=True, text=True, check=True).stdout.split()
     assert Path(where[0]).is_relative_to(site) and Path(where[1]) == site / "kmfjax" / "conf", where

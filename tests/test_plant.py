@@ -14,8 +14,8 @@ import pytest
 
 import kmfjax.dq as kd
 from dqref import CONTINUUM9_ALPHA, dh_chain
-from kmfjax import robots
-from kmfjax.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
+from kmfjax.sim import robots
+from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
 
 ALL_SITES = [f"link{i}_end" for i in range(1, 10)]
 
@@ -42,7 +42,7 @@ def test_mjx_site_poses_match_numpy_dh_chain(kin, rng):
 
 
 def test_table2_target_reproduces_paper(kin):
-    from kmfjax.targets import named_task
+    from kmfjax.sim.targets import named_task
 
     task = named_task(kin, "table2")
     ee = task.targets[-1]

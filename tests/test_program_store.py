@@ -1,4 +1,4 @@
-"""The stored programs (``kmfjax.program_store``): used on a second start, the same bits as the jitted
+"""The stored programs (``kmfjax.engine.program_store``): used on a second start, the same bits as the jitted
 function, and refused after a version or source change or when damaged."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kmfjax import program_store
+from kmfjax.engine import program_store
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,7 +173,7 @@ def test_a_second_process_loads_the_program(tmp_path):
         import sys, numpy as np
         sys.path.insert(0, {os.path.dirname(__file__)!r})
         from test_program_store import _call, ARGS
-        from kmfjax import program_store
+        from kmfjax.engine import program_store
         program_store.use({str(tmp_path / 'store')!r})
         out = _call()
         np.save({str(tmp_path)!r} + f"/y{{sys.argv[1]}}.npy", np.asarray(out["y"]))
@@ -189,11 +189,11 @@ def test_a_second_process_loads_the_program(tmp_path):
 
 def test_episodes_through_a_stored_program_are_the_same_bits(store):
     """The engine's episode program: jitted, exported and stored, then loaded, all the same bits."""
-    from kmfjax import robots
-    from kmfjax.controller import KMFConfig
-    from kmfjax.engine import EngineConfig, oracle_assignment, run_episodes
-    from kmfjax.plant import make_plant
-    from kmfjax.targets import random_tasks
+    from kmfjax.sim import robots
+    from kmfjax.control.kmf import KMFConfig
+    from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
+    from kmfjax.sim.plant import make_plant
+    from kmfjax.sim.targets import random_tasks
 
     robot = robots.make("planar2")
     plant = make_plant(robot)

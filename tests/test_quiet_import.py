@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from kmfjax._mjx import NOTICES, quiet_import
+from kmfjax.sim._mjx import NOTICES, quiet_import
 
 
 def test_only_the_warp_notices_are_dropped(tmp_path, monkeypatch, capsys):
@@ -26,7 +26,7 @@ def test_only_the_warp_notices_are_dropped(tmp_path, monkeypatch, capsys):
 
 def test_the_cli_and_the_package_print_no_warp_notice():
     kmfjax_cli = Path(sys.executable).with_name("kmfjax")
-    for cmd in ([sys.executable, "-c", "import kmfjax.plant, kmfjax.baselines"], [str(kmfjax_cli), "--help"]):
+    for cmd in ([sys.executable, "-c", "import kmfjax.sim.plant, kmfjax.control.baselines"], [str(kmfjax_cli), "--help"]):
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
         assert "Failed to import" not in done.stdout + done.stderr, (cmd, done.stdout[:500])

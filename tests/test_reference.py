@@ -13,8 +13,8 @@ from scipy.stats import fisher_exact
 import kmfjax
 from kmfjax import dq as kdq
 from kmfjax import reference
-from kmfjax.engine import run_episodes
-from kmfjax.experiment import cell_inputs, plan
+from kmfjax.engine.rollout import run_episodes
+from kmfjax.app.experiment import cell_inputs, plan
 from kmfjax.reference import dq as rdq
 
 from dqref import random_pose, same_up_to_sign

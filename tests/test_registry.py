@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kmfjax import registry
+from kmfjax.control import registry
 from kmfjax.dq import dq_dist
-from kmfjax.episode import DONE, EXPLOIT, REASON_BUDGET, REASON_NONE
+from kmfjax.control.episode import DONE, EXPLOIT, REASON_BUDGET, REASON_NONE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,16 +68,16 @@ registry.register("ramp", RampConfig, make_ramp)
 
 @pytest.fixture(scope="module")
 def planar():
-    from kmfjax import robots
-    from kmfjax.plant import make_plant
+    from kmfjax.sim import robots
+    from kmfjax.sim.plant import make_plant
 
     robot = robots.make("planar2")
     return robot, make_plant(robot)
 
 
 def test_engine_runs_a_controller_of_ones_own(planar):
-    from kmfjax.engine import run_episodes
-    from kmfjax.targets import joint_task, stack_tasks
+    from kmfjax.engine.rollout import run_episodes
+    from kmfjax.sim.targets import joint_task, stack_tasks
 
     robot, plant = planar
     task = stack_tasks(joint_task(plant, [0.2, 0.2]), 2)
@@ -91,8 +91,8 @@ def test_engine_runs_a_controller_of_ones_own(planar):
 
 
 def test_engine_stops_a_controller_at_its_budget(planar):
-    from kmfjax.engine import run_episodes
-    from kmfjax.targets import joint_task, stack_tasks
+    from kmfjax.engine.rollout import run_episodes
+    from kmfjax.sim.targets import joint_task, stack_tasks
 
     robot, plant = planar
     task = stack_tasks(joint_task(plant, [0.2, 0.2]), 2)
@@ -155,8 +155,8 @@ def own_conf(tmp_path):
 def test_cli_runs_a_controller_from_ones_own_config_folder(own_conf, tmp_path):
     import pandas as pd
 
-    from kmfjax import experiment
-    from kmfjax.cli import compose
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
 
     cfg = compose(["controller=ramp", f"hydra.searchpath=[file://{own_conf}]", "robot=planar2", "episodes=2", "budget=12", "progress=false", "engine.compilation_cache=null"])
     assert cfg.controller.name == "ramp" and cfg.controller.gain == 0.02
@@ -170,9 +170,9 @@ def test_cli_runs_a_controller_from_ones_own_config_folder(own_conf, tmp_path):
                                           ("controller.module=no_such_module_xyz", "controller.module"),
                                           ("controller.name=rampp", "controller.name")])
 def test_own_controller_bad_keys_name_the_key(own_conf, tmp_path, override, key):
-    from kmfjax import experiment
-    from kmfjax.cli import compose
-    from kmfjax.schema import ConfigError
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
+    from kmfjax.app.schema import ConfigError
 
     cfg = compose(["controller=ramp", f"hydra.searchpath=[file://{own_conf}]", "robot=planar2", override])
     with pytest.raises(ConfigError) as e:

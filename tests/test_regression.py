@@ -1,4 +1,4 @@
-"""kmfjax.regression against a float64 SciPy SLSQP oracle, plus properties."""
+"""kmfjax.control.regression against a float64 SciPy SLSQP oracle, plus properties."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import kmfjax.dq as kd
 from dqref import dqlc as np_dqlc
 from dqref import dq_dist as np_dist
 from dqref import near_identity_pose, slsqp_dqreg
-from kmfjax.regression import RegressionConfig, dqreg, dqreg_fused
+from kmfjax.control.regression import RegressionConfig, dqreg, dqreg_fused
 
 CFG = RegressionConfig()
 solve = jax.jit(dqreg, static_argnums=2)

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from kmfjax import render
+from kmfjax.app import render
 
 # conftest's SMALL robustness run (its compiled programs are shared through the session's cache).
 SMALL = ["experiment=robustness", "episodes=2", "budget=30", "engine.chunk_size=2", "engine.trace=true",
@@ -16,8 +16,8 @@ SMALL = ["experiment=robustness", "episodes=2", "budget=30", "engine.chunk_size=
 
 @pytest.fixture(scope="module")
 def traced_run(tmp_path_factory):
-    from kmfjax import experiment
-    from kmfjax.cli import compose
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
 
     out = tmp_path_factory.mktemp("render") / "robustness"
     summary = experiment.run(compose(SMALL), out)

@@ -12,10 +12,10 @@ import time
 import pandas as pd
 import pytest
 
-from kmfjax import experiment
-from kmfjax.cli import compose
-from kmfjax.run_store import Chunk, RunStore, is_complete
-from kmfjax.schema import ConfigError
+from kmfjax.app import experiment
+from kmfjax.app.cli import compose
+from kmfjax.app.run_store import Chunk, RunStore, is_complete
+from kmfjax.app.schema import ConfigError
 
 # 30 chunks of 2 (budget and tracing as the smoke runs, so the episode program is compiled once).
 OVERRIDES = ["experiment=robustness", "episodes=60", "budget=30", "engine.chunk_size=2", "engine.trace=true",
@@ -31,7 +31,7 @@ def _manifest(d):
 
 
 def _cli(run_dir):
-    return [sys.executable, "-m", "kmfjax.cli", *OVERRIDES, f"hydra.run.dir={run_dir}"]
+    return [sys.executable, "-m", "kmfjax.app.cli", *OVERRIDES, f"hydra.run.dir={run_dir}"]
 
 
 @pytest.fixture(scope="module")

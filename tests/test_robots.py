@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from dqref import CONTINUUM9_ALPHA, dh_chain
-from kmfjax import robots
-from kmfjax.robots.dh import fk, parse_angle, parse_table
+from kmfjax.sim import robots
+from kmfjax.sim.robots.dh import fk, parse_angle, parse_table
 
 
 def test_continuum9_host_poses_match_numpy_dh_chain(rng):
@@ -38,7 +38,7 @@ def test_continuous_joints_are_never_clipped(rng):
     """``range: null``: a continuous joint (unlimited range, plant never clips), same kinematics."""
     import jax.numpy as jnp
 
-    from kmfjax.plant import PlantConfig, actuate, joint_positions, make_plant, reset
+    from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, reset
 
     free = robots.make("continuum9_continuous", sites=["link9_end"])
     limited = robots.make("continuum9", sites=["link9_end"])

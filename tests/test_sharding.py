@@ -11,7 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from kmfjax.engine import EngineConfig, episode_devices
+from kmfjax.engine.rollout import EngineConfig, episode_devices
 
 # One subprocess (XLA reads the device count once, at start-up): the robustness workload
 # at a small size on 1 device in one chunk of 10, on 2 devices in chunks of 4 = 2 episodes
@@ -26,8 +26,8 @@ SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, sys
     import kmfjax, jax, numpy as np
-    from kmfjax.engine import run_episodes
-    from kmfjax.experiment import cell_inputs, plan
+    from kmfjax.engine.rollout import run_episodes
+    from kmfjax.app.experiment import cell_inputs, plan
     assert jax.local_device_count() == 2, jax.devices()
     cfg = kmfjax.compose(["experiment=robustness", "episodes=10", "budget=25", "progress=false", "controller=broyden"])
     p = plan(cfg)

@@ -1,4 +1,4 @@
-"""Paired statistics (kmfjax.stats) against independent references on made-up data."""
+"""Paired statistics (kmfjax.analysis.stats) against independent references on made-up data."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 from scipy import stats as st
 
-from kmfjax.paper import points_table
-from kmfjax.stats import paired_comparison
+from kmfjax.analysis.paper import points_table
+from kmfjax.analysis.stats import paired_comparison
 
 
 def _exact_wilcoxon_p(d):

@@ -16,9 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kmfjax import controller as ctl
+from kmfjax.control import kmf as ctl
 from kmfjax.dq import dq_from_pose
-from kmfjax.tracker import noisy
+from kmfjax.sim.tracker import noisy
 
 M, T, CHANGE = 3, 160, 100
 NOISE = jnp.asarray([0.002, 0.01745])

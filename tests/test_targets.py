@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import kmfjax.dq as kd
-from kmfjax import robots
-from kmfjax.plant import PlantConfig, make_plant, poses_at
-from kmfjax.targets import TASK_JOINTS, named_task, random_tasks
+from kmfjax.sim import robots
+from kmfjax.sim.plant import PlantConfig, make_plant, poses_at
+from kmfjax.sim.targets import TASK_JOINTS, named_task, random_tasks
 
 SITES = ["link3_end", "link6_end", "link9_end"]
 

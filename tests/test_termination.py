@@ -1,4 +1,4 @@
-"""The shared termination (kmfjax.termination): success never on one noisy frame, means of held frames."""
+"""The shared termination (kmfjax.control.termination): success never on one noisy frame, means of held frames."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from kmfjax.dq import dq_dist, dq_from_pose, dq_translation
-from kmfjax.termination import REST_Z, confirm, frames_to_confirm, init_confirmation, pose_noise, rest_slack
-from kmfjax.tracker import noisy
+from kmfjax.control.termination import REST_Z, confirm, frames_to_confirm, init_confirmation, pose_noise, rest_slack
+from kmfjax.sim.tracker import noisy
 
 SIGMA = 0.03
 TARGET = dq_from_pose(jnp.asarray([[0.1, 0.2, 0.3], [0.4, 0.0, 0.1]]), jnp.asarray([[1.0, 0, 0, 0], [0.0, 0, 0, 1]]))

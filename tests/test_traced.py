@@ -1,4 +1,4 @@
-"""Float settings as data (kmfjax.traced): one compiled episode program per structure, whatever the numbers."""
+"""Float settings as data (kmfjax.engine.traced): one compiled episode program per structure, whatever the numbers."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import jax
 import numpy as np
 import pytest
 
-from kmfjax import robots
-from kmfjax.baselines import BroydenConfig
-from kmfjax.controller import KMFConfig
-from kmfjax.engine import EngineConfig, _compiled_chunk, episode_fn, oracle_assignment, run_episodes
-from kmfjax.plant import make_plant
-from kmfjax.regression import RegressionConfig
-from kmfjax.targets import random_tasks
-from kmfjax.traced import TRACED, numbers, structure, with_numbers
+from kmfjax.sim import robots
+from kmfjax.control.baselines import BroydenConfig
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.engine.rollout import EngineConfig, _compiled_chunk, episode_fn, oracle_assignment, run_episodes
+from kmfjax.sim.plant import make_plant
+from kmfjax.control.regression import RegressionConfig
+from kmfjax.sim.targets import random_tasks
+from kmfjax.engine.traced import TRACED, numbers, structure, with_numbers
 
 CFG = KMFConfig(budget=25)
 
@@ -97,7 +97,7 @@ def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeyp
     """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against).
     The engine's program requests are recorded (nothing is compiled): two sigmas ask for two programs as
     constants, for one as data."""
-    from kmfjax import engine as eng
+    from kmfjax.engine.rollout import rollout as eng
 
     plant, tasks, S = planar
     asked = []

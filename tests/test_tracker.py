@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kmfjax.dq import dq_from_pose
-from kmfjax.tracker import check_tracker, dropout_start_probability, dropouts, noisy
+from kmfjax.sim.tracker import check_tracker, dropout_start_probability, dropouts, noisy
 
 def test_dropout_rate_and_bursts():
     """The long-run missing fraction is the rate, no run is longer than the burst, and the key decides."""

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 from hydra.errors import ConfigCompositionException
 
-from kmfjax import experiment, robots
-from kmfjax.cli import compose
-from kmfjax.engine import _compiled_chunk, check_targets, oracle_assignment, run_episodes
-from kmfjax.plant import make_plant
-from kmfjax.schema import ConfigError
-from kmfjax.targets import joint_task, stack_tasks
+from kmfjax.app import experiment
+from kmfjax.sim import robots
+from kmfjax.app.cli import compose
+from kmfjax.engine.rollout import _compiled_chunk, check_targets, oracle_assignment, run_episodes
+from kmfjax.sim.plant import make_plant
+from kmfjax.app.schema import ConfigError
+from kmfjax.sim.targets import joint_task, stack_tasks
 
 BASE = ["experiment=smoke", "arrangement=robot_sites", "progress=false"]
 

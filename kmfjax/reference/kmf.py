@@ -3,7 +3,7 @@
 One episode at a time in a Python loop, float64 NumPy, SciPy's SLSQP for the
 regression (bounds on the weights, gradients by SciPy's finite differences,
 as MATLAB's ``fmincon`` in the paper), C MuJoCo's ``mj_kinematics`` for the
-plant. The algorithm of ``kmfjax.controller`` in the paper's form
+plant. The algorithm of ``kmfjax.control.kmf`` in the paper's form
 (``controller=kmf_paper``: free weights, no dither, a fixed step bound, the
 fixed discrepancy test; ``combine="fused"``, ``discovery="oracle"``), on the
 kinematic plant with an exact tracker: record -> discrepancy check -> termination -> explore
@@ -34,7 +34,7 @@ __all__ = ["KinematicArm", "fused_regression", "run_episode", "run_episodes"]
 class KinematicArm:
     """The kinematic plant on C MuJoCo: commanded joint positions, clipped to the ranges.
 
-    ``robot``: a ``kmfjax.robots.Robot``; ``n_enabled``: the last
+    ``robot``: a ``kmfjax.sim.robots.Robot``; ``n_enabled``: the last
     ``n_enabled`` joints move (``None``: all).
     """
 

@@ -1,0 +1,120 @@
+"""One cell's episodes: its plants and tasks (``cell_inputs``) and a chunk of its results (``run_chunk``).
+
+Random target ``i`` of a cell comes from ``fold_in(fold_in(key, 0), i)`` and the controller of episode
+``i`` from ``fold_in(fold_in(key, 1), i)`` (``key = jax.random.key(plan.seed)``), in every cell: the
+arrangements and DOF settings of one run see the same target joint vectors and the same exploration
+noise (paired comparisons), and no result depends on the batch or chunk an episode ran in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import numpy as np
+
+from kmfjax.engine import program_store
+from kmfjax.engine.rollout import oracle_assignment, run_episodes
+from kmfjax.app.plan import Cell, Plan, _wrap
+from kmfjax.sim.plant import Plant, make_plant
+from kmfjax.control.registry import build
+from kmfjax.app.results import episodes_frame, steps_frame
+from kmfjax.sim.robots import Robot
+from kmfjax.app.run_store import Chunk
+from kmfjax.sim.targets import Task, named_task, random_tasks, stack_tasks
+
+__all__ = ["CellInputs", "cell_inputs", "cell_tasks", "run_chunk", "EPISODE_COLUMNS"]
+
+#: The leading columns of ``episodes.parquet`` (then ``final_dist_<i>``, ``final_q<j>``, ``target_q<j>``).
+EPISODE_COLUMNS = (
+    "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
+    "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
+    "final_dist_max", "chunk_wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class CellInputs:
+    """Everything one cell's episodes need: the plants, the tasks and the oracle assignment ``S (n, m)``.
+
+    ``plant_after``: the robot after a mid-episode change (or ``None``);
+    ``model``: the plant a model-based controller believes in (DLS only).
+    """
+
+    robot: Robot
+    plant: Plant
+    plant_after: Plant | None
+    model: Plant | None
+    tasks: Task
+    target_id: np.ndarray
+    S: np.ndarray
+
+
+def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start: int, count: int):
+    """``(tasks, target_id)`` of episodes ``start .. start + count - 1`` of ``cell``; ``final_plant``: the
+    robot at the end of an episode (the targets are reachable by it)."""
+    home = np.asarray(robot.home, np.float32)
+    if cell.task == "random":
+        q = p.task.q_range
+        jr = np.asarray(final_plant.joint_range)
+        lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
+        tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), count, lo, hi, start_q=home,
+                             min_dist=p.task.min_dist, candidates=p.task.candidates,
+                             first_index=start, call=functools.partial(program_store.call, "targets"))
+        return tasks, start + np.arange(count)
+    return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int)
+
+
+def cell_inputs(p: Plan, cell: Cell, key, start: int = 0, count: int | None = None) -> CellInputs:
+    """Build one cell's plants and the tasks of episodes ``start .. start + count - 1`` (default: all
+    ``p.episodes``), as ``kmfjax.app.experiment.run`` does. Random target ``i`` comes from ``fold_in(fold_in(key, 0), i)``,
+    so a range gives the same tasks as the whole cell would."""
+    robot = p.robots[cell.arrangement]
+    pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)
+    plant = _wrap("plant", make_plant, robot, pcfg)
+    plant_after = _wrap("plant", make_plant, p.after[cell.arrangement], pcfg) if p.after else None
+    final_plant = plant if plant_after is None else plant_after  # targets: reachable by the robot at the end
+    E = p.episodes - int(start) if count is None else int(count)
+    tasks, target_id = cell_tasks(p, cell, robot, final_plant, key, int(start), E)
+    model = None
+    if build(p.controller).needs_model:
+        model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
+    return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
+
+
+def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
+    """Episodes ``chunk.start .. chunk.stop - 1`` of ``cell``: ``(episodes, steps or None, wall_s)``.
+
+    ``c`` holds the tasks of ``size`` episodes from ``chunk.start`` (the chunk padded to the run's
+    chunk size, so every chunk runs the one compiled program); the rows past ``chunk.stop`` are dropped.
+    """
+    robot, keep = c.robot, chunk.stop - chunk.start
+    t0 = time.perf_counter()
+    res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine,
+                       first_index=chunk.start, model=c.model, plant_after=c.plant_after)
+    wall = time.perf_counter() - t0
+    res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
+    res.pop("wall_s", None)  # the engine's share per episode; a row holds the chunk's own time instead
+    meta = {"experiment": p.experiment, "scenario": p.scenario, "robot": robot.name, "controller": p.label,
+            "noise_pos": float(p.engine.noise_pos), "noise_rot": float(p.engine.noise_rot),
+            "dropout_rate": float(p.engine.dropout_rate), "seed": p.seed, "cell": cell.index,
+            "arrangement": cell.arrangement, "points": ",".join(cell.sites), "n_points": len(cell.sites),
+            "dof": cell.dof, "task": cell.task, "sigma": float(p.controller.sigma), "budget": int(p.controller.budget)}
+    ep = episodes_frame(res, meta, first_index=chunk.start)
+    ep["target_id"] = c.target_id[:keep]
+    # One vmapped call runs the whole chunk, so an episode has no time of its own: every row holds its chunk's.
+    ep["chunk_wall_s"] = wall
+    tq = np.asarray(c.tasks.target_q)[:keep]
+    for j in range(tq.shape[1]):
+        ep[f"target_q{j}"] = tq[:, j]
+    front = [k for k in EPISODE_COLUMNS if k in ep.columns]
+    ep = ep[front + [k for k in ep.columns if k not in front]]
+    steps = None
+    if p.engine.trace:
+        steps = steps_frame(res, first_index=chunk.start, point_names=list(cell.sites))
+        steps.insert(0, "cell", cell.index)
+    return ep, steps, wall
+
+

@@ -1,0 +1,174 @@
+"""One experiment run from a composed config: plan it, run every cell chunk by chunk, write the results.
+
+The run's jobs are split by module: ``kmfjax.app.plan`` validates the config and makes the typed ``Plan``
+(nothing later reads the config); ``kmfjax.app.cells`` builds a cell's plants and tasks and runs a chunk of
+its episodes; ``kmfjax.app.report`` writes the summary; ``kmfjax.app.run_store`` owns the run directory;
+``kmfjax.engine.jax_settings`` holds JAX's process-wide settings. This module is the run loop.
+
+A run is a grid of **cells**: every control-point arrangement
+(``cfg.arrangements``, or the robot's own sites) x every enabled-joint count
+(``cfg.dofs``, or ``plant.n_enabled``) x every task (the random targets, or
+each of ``task.names``); each cell runs ``cfg.episodes`` episodes.
+
+Keys: with ``key = jax.random.key(cfg.seed)``, random target ``i`` comes from
+``fold_in(fold_in(key, 0), i)`` and the controller of episode ``i`` from
+``fold_in(fold_in(key, 1), i)``, in every cell: the arrangements and DOF
+settings of one run see the same target joint vectors and the same
+exploration noise (paired comparisons), and no result depends on the batch
+or chunk an episode ran in.
+
+Output (in ``out_dir``):
+
+- ``episodes.parquet``: one row per episode: ``EPISODE_COLUMNS``,
+  ``final_dist_<i>`` per control point, and ``final_q<j>`` / ``target_q<j>``
+  (the joint positions at the end and those that made the targets, for
+  plots; the controller never sees either);
+- ``steps.parquet`` when ``engine.trace`` is on: one row per (episode, step,
+  point): ``cell``, ``episode``, ``step``, ``point``, ``distance``,
+  ``phase``, ``q0..q{m-1}``;
+- ``summary.json``: the whole run and every cell (success rate with a Wilson
+  95% interval, step quantiles, failure reasons, throughput) and, where
+  ``cfg.paper`` is set, the comparison with the paper;
+- ``config.yaml``: the resolved config (Hydra also keeps its own snapshot in
+  ``.hydra/``);
+- ``manifest.json``: the run's fingerprint and one record per chunk of
+  ``engine.chunk_size`` episodes. While the run is in progress every finished
+  chunk is also in ``chunks/``, so that a killed run, run again into the same
+  directory (``hydra.run.dir=...``), computes only what is missing
+  (``kmfjax.app.run_store``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from pathlib import Path
+
+import jax
+from omegaconf import OmegaConf
+
+from kmfjax.engine import compile_time
+from kmfjax.engine import program_store
+from kmfjax.app import report
+from kmfjax.app.cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
+from kmfjax.engine.jax_settings import arithmetic, use_compilation_cache
+from kmfjax.app.plan import Cell, Plan, TaskSettings, plan
+from kmfjax.app.run_store import RunLocked, RunStore, atomic_write, is_complete, run_lock
+from kmfjax.app.schema import ConfigError
+
+# plan, cell_inputs, use_compilation_cache and the rest are re-exported: kmfjax.app.experiment is where a
+# run's pieces are found from a notebook.
+__all__ = ["Cell", "CellInputs", "Plan", "TaskSettings", "plan", "cell_inputs", "run", "use_compilation_cache",
+           "EPISODE_COLUMNS", "CONTROLLERS"]
+
+log = logging.getLogger("kmfjax")
+
+#: The built-in controllers (``kmfjax.control.registry.names()`` lists every registered one).
+CONTROLLERS = ("kmf", "broyden", "dls")
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="ep", desc="episodes", disable=not enabled, dynamic_ncols=True, mininterval=1.0)
+
+
+def run(cfg, out_dir, on_start=None) -> dict:
+    """Run the experiment ``cfg`` (a composed config) and write its results into ``out_dir``.
+
+    Returns the summary (also written to ``summary.json``). Validation
+    happens before anything is compiled or written. Episodes are computed and
+    stored chunk by chunk (``engine.chunk_size``, see ``kmfjax.app.run_store``):
+    run the same config into the same ``out_dir`` again after a crash and only
+    the missing chunks are computed; a finished run is not run again. While it writes, the run
+    holds ``out_dir/run.lock`` (``kmfjax.app.run_store.run_lock``): a second process started on the same
+    ``out_dir`` is refused with a ``ConfigError`` naming the holder. ``on_start``: called (no arguments)
+    once the run directory has accepted this run, before the run writes anything there (not for a run
+    found finished, nor for one refused); ``kmfjax.app.cli.app`` writes Hydra's snapshot then.
+    """
+    t0 = time.perf_counter()
+    p = plan(cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with run_lock(out):
+            return _run(p, out, on_start, t0)
+    except RunLocked as e:
+        raise ConfigError(f"hydra.run.dir: {e}") from None
+
+
+def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
+    """``run``'s body, with the run directory's lock held; it reads the plan only."""
+    E = p.episodes
+    size = min(int(p.engine.chunk_size), E)  # the compiled chunk (run_episodes' own rule)
+    try:
+        store = RunStore(out, dict(p.config), len(p.cells), E, size)
+    except ValueError as e:
+        raise ConfigError(f"hydra.run.dir: {e}") from None
+    if store.complete:
+        if is_complete(out):
+            log.info("%s: already complete in %s (manifest.json); nothing to run", p.experiment, out)
+            return json.loads((out / "summary.json").read_text())
+        store.forget()
+    compiled_before = compile_time.totals()
+    if on_start is not None:
+        on_start()
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(dict(p.config))))
+    cache = use_compilation_cache(p.compilation_cache)
+    programs = Path(cache) / "programs" if cache and p.programs else None
+    key = jax.random.key(p.seed)
+    done = store.done_episodes
+    log.info("%s: %d cell(s) x %d episodes in chunks of %d, controller %s, robot %s, plant %s, on %s -> %s%s",
+             p.experiment, len(p.cells), E, size, p.label, p.robot_name, p.plant.mode,
+             jax.default_backend(), out, f" (resuming: {done} episodes already done)" if done else "")
+    first = True
+    with program_store.using(programs), arithmetic(p.engine.dtype), _progress_bar(len(p.cells) * E, p.progress) as bar:
+        bar.update(done)
+        for cell in p.cells:
+            pending = store.pending(cell.index)
+            if not pending:
+                continue
+            where = f"{cell.arrangement} dof={cell.dof} {cell.task}"
+            c = None
+            for chunk in pending:
+                if first:  # the bar stands still until the first chunk is done: say why
+                    log.info("compiling the episode program (or loading it from the compilation cache); the bar "
+                             "moves when the first chunk of %d episodes is done", size)
+                bar.set_postfix_str(f"{where}{', compiling' if first else ''}", refresh=first)
+                before, t_chunk = compile_time.totals(), time.perf_counter()
+                if c is None:  # the plants once per cell, random tasks per chunk (named ones are the same)
+                    c = cell_inputs(p, cell, key, start=chunk.start, count=size)
+                elif cell.task == "random":
+                    final = c.plant if c.plant_after is None else c.plant_after
+                    tasks, target_id = cell_tasks(p, cell, c.robot, final, key, chunk.start, size)
+                    c = dataclasses.replace(c, tasks=tasks, target_id=target_id)
+                ep, st, wall = run_chunk(p, cell, c, key, chunk)
+                spent = compile_time.totals() - before
+                if spent.preparing_s > 1.0 or first:
+                    log.info("cell %d (%s): chunk of %d episodes done in %.1f s, %.1f s of it preparing programs "
+                             "(targets, plant, episodes: tracing %.1f s, compiling %.1f s, %.1f s of which loading from "
+                             "the compilation cache)", cell.index, where, chunk.stop - chunk.start,
+                             time.perf_counter() - t_chunk, spent.preparing_s, spent.trace_s, spent.compile_s, spent.cache_s)
+                if first:
+                    bar.set_postfix_str(where, refresh=False)
+                first = False
+                store.write(chunk, ep, st, wall)
+                bar.update(chunk.stop - chunk.start)
+                log.debug("cell %d episodes %d..%d: success %.3f in %.1f s", cell.index, chunk.start,
+                          chunk.stop - 1, ep["success"].mean(), wall)
+    ep = store.episodes()
+    atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
+    if p.engine.trace:
+        store.combine_steps(out / "steps.parquet")
+    summary = report.summary(p, ep, [store.cell_wall(cell.index) for cell in p.cells],
+                             run_s=time.perf_counter() - t0, compile_s=(compile_time.totals() - compiled_before).preparing_s)
+    computed = sum(r["attempt"] == store.attempt for r in store.records.values())
+    summary["chunks"] = {"total": len(store.plan), "computed": computed, "from_earlier_attempts": len(store.plan) - computed}
+    if p.paper is not None:
+        summary.update(report.paper_comparisons(p.paper, ep))
+    atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
+    store.finish()
+    log.info("%s", report.paragraph(summary))
+    return summary

@@ -1,0 +1,314 @@
+"""The plan of a run: a composed config, validated and turned into typed settings.
+
+``plan(cfg)`` reads the composed config (a ``RunSchema``, ``kmfjax.app.schema``) once and returns a
+``Plan``: the controller's config (a registered controller, ``kmfjax.control.registry``), the plant, engine
+and task settings, the robots of every arrangement and the cells. Nothing after it reads ``cfg``:
+the run loop (``kmfjax.app.experiment``), the cells' inputs (``kmfjax.app.cells``) and the report
+(``kmfjax.app.report``) take the plan. Every wrong value fails here, before anything is compiled or
+written, with a ``ConfigError`` that starts with the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import typing
+from collections.abc import Mapping
+
+import jax
+from omegaconf import DictConfig, OmegaConf
+
+from kmfjax.control import registry
+from kmfjax.sim import robots
+from kmfjax.engine.rollout import EngineConfig, episode_devices
+from kmfjax.control.episode import check_shared_settings
+from kmfjax.sim.plant import PlantConfig
+from kmfjax.control.registry import ControllerConfig
+from kmfjax.sim.robots import Robot
+from kmfjax.app.schema import PAPER_RESULTS, ConfigError, unknown_key
+from kmfjax.sim.targets import TASK_JOINTS
+from kmfjax.control.termination import check_confirm
+
+__all__ = ["Cell", "TaskSettings", "Plan", "plan", "controller_label", "default_chunk_size", "CHUNK_SIZES"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One setting of a run: ``arrangement`` name, control-point ``sites``, ``dof`` joints enabled, ``task``."""
+
+    index: int
+    arrangement: str
+    sites: tuple[str, ...]
+    dof: int
+    task: str
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSettings:
+    """How targets are made: ``kind`` ``"random"`` (joints uniform in ``home +- q_range`` within the joint
+    limits, at least ``min_dist`` from the start, the nearest of ``candidates`` draws) or ``"named"``
+    (``names``, ``kmfjax.sim.targets.TASK_JOINTS``)."""
+
+    kind: str = "random"
+    names: tuple[str, ...] = ()
+    q_range: float = 0.6
+    min_dist: float = 0.0
+    candidates: int = 16
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated run: everything the run loop, the cells and the report need, and nothing else.
+
+    ``controller``: the registered controller's config (``sigma``, ``budget``, ``confirm`` included);
+    ``label``: its name in the results; ``robots``: arrangement -> the true robot (at the start of
+    an episode); ``models``: arrangement -> the robot a model-based controller believes in (the
+    nominal one); ``after``: arrangement -> the robot after a mid-episode change (empty without one);
+    ``config``: the resolved config as a dict (written to ``config.yaml``; the run store's
+    fingerprint).
+    """
+
+    experiment: str
+    scenario: str
+    seed: int
+    episodes: int
+    controller: ControllerConfig
+    label: str
+    plant: PlantConfig
+    engine: EngineConfig
+    task: TaskSettings
+    robots: Mapping[str, Robot]
+    models: Mapping[str, Robot]
+    after: Mapping[str, Robot]
+    cells: tuple[Cell, ...]
+    paper: str | None = None
+    progress: bool = True
+    compilation_cache: str | None = None
+    programs: bool = True
+    config: Mapping[str, typing.Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def robot_name(self) -> str:
+        return next(iter(self.robots.values())).name
+
+
+#: ``engine.chunk_size`` when the config leaves it null: per JAX backend (others: ``"default"``).
+CHUNK_SIZES = {"cpu": 64, "default": 256}
+
+
+def default_chunk_size(backend: str | None = None) -> int:
+    """Episodes per compiled call when ``engine.chunk_size`` is null: 64 on a CPU (a chunk of the robustness
+    experiment then takes about 1.5 s on 2 cores, so the bar moves every few seconds, at the throughput of
+    256: ``docs/architecture.md``), 256 on an accelerator."""
+    backend = jax.default_backend() if backend is None else backend
+    return CHUNK_SIZES.get(backend, CHUNK_SIZES["default"])
+
+
+def _fail(key: str, msg: str):
+    raise ConfigError(f"{key}: {msg}")
+
+
+def _wrap(key: str, fn, *args, **kwargs):
+    """Call ``fn``; a ``ValueError`` becomes a ``ConfigError`` that starts with ``key``."""
+    try:
+        return fn(*args, **kwargs)
+    except ConfigError:
+        raise
+    except ValueError as e:
+        msg = str(e)
+        # Messages that already name their key (robot.dh[2].a, ...) keep it.
+        raise ConfigError(msg if msg.startswith((key, "robot.", "controller.", *registry.SHARED)) else f"{key}: {msg}") from None
+
+
+_ROBOTS: dict = {}
+
+
+def _robot(spec: dict, sites: list):
+    """``robots.make(spec, sites)``, memoised: runs of one process share the robot and so the compiled episodes.
+
+    (The MJX model's static metadata is compared by identity when JAX looks up
+    a compiled function, so a new ``Robot`` per run would compile again.)
+    """
+    key = (json.dumps(spec, sort_keys=True, default=str), tuple(sites))
+    if key not in _ROBOTS:
+        _ROBOTS[key] = robots.make(spec, sites=list(sites))
+    return _ROBOTS[key]
+
+
+def _container(node):
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+
+
+def _check_known_keys(cfg, prefix: str = "") -> None:
+    """Every key of ``cfg`` is a field of its schema (``kmfjax.app.schema.RunSchema`` and the typed
+    groups in it), so a key Hydra was told to add (``+controler.k=4``) fails instead of being
+    carried along unread; the message suggests the closest known key (``schema.unknown_key``)."""
+    for key in cfg.keys():
+        path = f"{prefix}{key}"
+        problem = unknown_key(path)
+        if problem:
+            node = cfg.get(key)
+            while isinstance(node, DictConfig) and len(node):  # name the key as given: +controler.k=4
+                first = next(iter(node.keys()))
+                path, node = f"{path}.{first}", node.get(first)
+            _fail(path, unknown_key(path) or problem)
+        if path != "controller" and isinstance(cfg.get(key), DictConfig):  # the controller: _controller_config
+            _check_known_keys(cfg[key], f"{path}.")
+
+
+def plan(cfg) -> Plan:
+    """Validate ``cfg`` (a composed ``RunSchema``) and build everything but the compiled code.
+
+    Raises ``ConfigError`` naming the offending key.
+    """
+    _check_known_keys(cfg)
+    if int(cfg.episodes) < 1:
+        _fail("episodes", f"must be >= 1, got {cfg.episodes}")
+    # The rules of the shared settings are kmfjax.control.episode's and kmfjax.control.termination's (also asked by every
+    # built-in controller's config): their messages start with the top-level key.
+    _wrap("sigma", check_shared_settings, float(cfg.sigma), int(cfg.budget))
+    _wrap("confirm", check_confirm, int(cfg.confirm))
+    if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
+        _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
+    controller = _controller_config(cfg)
+    sc = cfg.scenario
+    if int(sc.change_step) < 0:
+        _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
+    if int(sc.change_step) > 0 and float(sc.link_factor) == 1.0:
+        _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
+    # engine.* is EngineConfig's fields (kmfjax.app.schema.EngineSchema, typed) less the scenario's two, plus
+    # compilation_cache and programs (process settings, kept in the plan below).
+    own = {f.name for f in dataclasses.fields(EngineConfig)}
+    settings = {k: v for k, v in _container(cfg.engine).items() if k in own}
+    if settings.get("chunk_size") is None:
+        settings["chunk_size"] = default_chunk_size()
+    engine = _wrap("engine", EngineConfig, **settings, change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
+    _wrap("engine.devices", episode_devices, engine.devices)
+    plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
+
+    spec = {k: v for k, v in _container(cfg.robot).items() if v is not None}
+    true_spec = _changed_spec(spec, cfg.scenario)
+    arrangements = _container(cfg.arrangements) or {"robot": list(spec.get("sites") or ["end"])}
+    robots_by, models, after = {}, {}, {}
+    mid = int(cfg.scenario.change_step) > 0
+    for arr, sites in arrangements.items():
+        if not sites:
+            _fail(f"arrangements.{arr}", "needs at least one control-point site")
+        key = f"arrangements.{arr}" if cfg.arrangements else "robot.sites"
+        try:
+            models[arr] = _wrap(key, _robot, spec, list(sites))
+        except ConfigError as e:
+            if cfg.arrangements and "has no site named" in str(e):  # an arrangement made for another robot
+                raise ConfigError(f"{e}; this arrangement names sites of another robot: arrangement=robot_sites "
+                                  "uses the robot's own sites (robot.sites)") from None
+            raise
+        changed = _wrap(key, _robot, true_spec, list(sites))
+        robots_by[arr] = models[arr] if mid else changed
+        if mid:
+            after[arr] = changed
+    m = next(iter(robots_by.values())).n_joints
+    dofs = list(cfg.dofs) or [m if plant_cfg.n_enabled is None else int(plant_cfg.n_enabled)]
+    key_dof = "dofs" if cfg.dofs else "plant.n_enabled"
+    for d in dofs:
+        if not 1 <= int(d) <= m:
+            _fail(key_dof, f"enabled-joint count must be between 1 and {m} (robot {spec.get('name')!r} has {m} joints), got {d}")
+
+    t = cfg.task
+    task = TaskSettings(kind=str(t.kind), names=tuple(str(x) for x in t.names), q_range=float(t.q_range),
+                        min_dist=float(t.min_dist), candidates=int(t.candidates))
+    if t.kind == "random":
+        if not float(t.q_range) >= 0:
+            _fail("task.q_range", f"must be >= 0, got {t.q_range}")
+        if int(t.candidates) < 1:
+            _fail("task.candidates", f"must be >= 1, got {t.candidates}")
+        tasks = ["random"]
+    elif t.kind == "named":
+        tasks = list(t.names)
+        if not tasks:
+            _fail("task.names", "a named task needs at least one name")
+        for nm in tasks:
+            if nm not in TASK_JOINTS:
+                _fail("task.names", f"unknown task {nm!r}; built-in tasks are {sorted(TASK_JOINTS)}")
+            if len(TASK_JOINTS[nm]) != m:
+                _fail("task.names", f"task {nm!r} is defined for a {len(TASK_JOINTS[nm])}-joint robot; "
+                      f"robot {spec.get('name')!r} has {m}")
+    else:
+        _fail("task.kind", f"must be 'random' or 'named', got {t.kind!r}")
+
+    cells = []
+    for arr, robot in robots_by.items():
+        for d in dofs:
+            for name in tasks:
+                cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), name))
+    return Plan(experiment=str(cfg.experiment), scenario=str(cfg.scenario.name), seed=int(cfg.seed),
+                episodes=int(cfg.episodes), controller=controller, label=controller_label(cfg), plant=plant_cfg,
+                engine=engine, task=task, robots=robots_by, models=models, after=after, cells=tuple(cells),
+                paper=None if cfg.paper is None else str(cfg.paper), progress=bool(cfg.progress),
+                compilation_cache=cfg.engine.get("compilation_cache"), programs=bool(cfg.engine.get("programs", True)),
+                config=_container(cfg))
+
+
+def _hashable(value):
+    """Lists from YAML as tuples: a controller config is a static (hashed) argument of the compiled episode."""
+    return tuple(_hashable(v) for v in value) if isinstance(value, list) else value
+
+
+def _controller_config(cfg):
+    """The registered controller's config (``kmfjax.control.registry``) from ``cfg.controller``, the shared top-level
+    keys and its config groups. A key that the controller does not have fails naming it (the built-in
+    controllers' schemas already refuse it when Hydra composes; a controller of one's own is checked here)."""
+    if cfg.controller is None:
+        _fail("controller", "no controller chosen: controller=<name> (one of the files in conf/controller)")
+    c = _container(cfg.controller)
+    name = c.pop("name", None)
+    c.pop("label", None)
+    module = c.pop("module", None)
+    if module:
+        try:
+            importlib.import_module(str(module))
+        except ImportError as e:
+            _fail("controller.module", f"cannot import {module!r} (the module that registers controller "
+                                       f"{name!r}): {e}")
+    try:
+        spec = registry.get(str(name))
+    except KeyError:
+        _fail("controller.name", f"unknown controller {name!r}; available: {registry.names()}"
+                                 + ("" if module else " (a controller of one's own: set controller.module to "
+                                                      "the module that registers it)"))
+    own = spec.settings()
+    for k in sorted(c):
+        if k not in own:
+            _fail(f"controller.{k}", f"is not a setting of controller {spec.name!r} (set to {c[k]!r}); its "
+                                     f"settings: {sorted(own)}")
+    hints = typing.get_type_hints(spec.config)
+    groups = {g: _wrap(g, hints[g], **_container(cfg[g])) for g in spec.groups}
+    settings = {k: _hashable(v) for k, v in c.items()}
+    return _wrap("controller", spec.config, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
+                 **groups, **settings)
+
+
+def controller_label(cfg) -> str:
+    """The controller's name in results: ``controller.label`` where set (``kmf_paper``), else ``controller.name``."""
+    return str(cfg.controller.get("label") or cfg.controller.name)
+
+
+def _changed_spec(spec: dict, scenario) -> dict:
+    """The true robot of a ``link_change`` scenario: DH row ``scenario.link`` with ``a`` and ``d`` scaled."""
+    factor = float(scenario.link_factor)
+    if factor == 1.0:
+        return spec
+    if not factor > 0:
+        _fail("scenario.link_factor", f"must be > 0, got {factor}")
+    if "dh" not in spec:
+        _fail("scenario.link_factor", f"changes a DH row; robot {spec.get('name')!r} has no 'dh' table")
+    rows = [dict(r) for r in spec["dh"]]
+    i = int(scenario.link)
+    if not 1 <= i <= len(rows):
+        _fail("scenario.link", f"must be between 1 and {len(rows)} (the DH rows), got {i}")
+    for k in ("a", "d"):
+        if k in rows[i - 1]:
+            rows[i - 1][k] = float(rows[i - 1][k]) * factor
+    return {**spec, "dh": rows}
+
+

@@ -1,0 +1,251 @@
+"""Watch an episode: a traced run's episode drawn frame by frame, written as a GIF or an MP4.
+
+``kmfjax-render RUN_DIR --episode N [--cell C] [--out episode.gif|.mp4] [--size 480x360] [--fps 10]
+[--backend matplotlib|mujoco]``
+
+A run keeps its per-step joint positions when it ran with ``engine.trace=true`` (``steps.parquet``).
+Each frame shows the arm at one step (frame 0: the start, the robot's home; frame ``t``: after step
+``t``), the targets as ghost frames (coordinate axes at the target poses of the control points, with
+a magenta marker, ``TARGET_RGB``), the step number, the controller's phase and every point's
+distance to its target as the controller saw it.
+
+Backends:
+
+- ``matplotlib`` (default): the links drawn in 3D from the joint positions through C MuJoCo's
+  forward kinematics of the run's robot (the plant's model), written with Pillow (GIF) or ffmpeg
+  (MP4, where ``ffmpeg`` is on the PATH). Needs nothing beyond the package's dependencies; it runs
+  on any machine, CI included.
+- ``mujoco``: MuJoCo's offscreen renderer (``mujoco.Renderer``): needs an OpenGL context, EGL on a
+  GPU machine (``MUJOCO_GL=egl``) or OSMesa (``MUJOCO_GL=osmesa``); without one it says what to
+  install (checked here with Mesa's software EGL on a CPU machine). The targets are unlit magenta
+  spheres; the text is drawn over the image with Pillow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["frames", "render", "main", "TARGET_RGB"]
+
+#: The target markers' colour (RGB, 0-255): a colour nothing else in a frame has.
+TARGET_RGB = (255, 0, 255)
+
+
+def _episode(run_dir: Path, episode: int, cell: int):
+    """``(robot, q (T+1, m), phases (T,), dist (T, n), point names, target poses (n, 4, 4))``."""
+    steps_file, episodes_file = run_dir / "steps.parquet", run_dir / "episodes.parquet"
+    if not episodes_file.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a finished run (no episodes.parquet)")
+    if not steps_file.is_file():
+        raise ValueError(f"{run_dir} has no traces (steps.parquet): run it again with engine.trace=true "
+                         f"to render its episodes")
+    eps = pd.read_parquet(episodes_file)
+    row = eps[(eps["episode"] == episode) & (eps["cell"] == cell)]
+    if row.empty:
+        raise ValueError(f"{run_dir}: no episode {episode} in cell {cell} (episodes 0..{eps['episode'].max()}, "
+                         f"cells {sorted(eps['cell'].unique())})")
+    row = row.iloc[0]
+    st = pd.read_parquet(steps_file, filters=[("episode", "==", episode), ("cell", "==", cell)])
+    from omegaconf import OmegaConf
+
+    from kmfjax.app.plan import plan
+
+    p = plan(OmegaConf.load(run_dir / "config.yaml"))
+    c = p.cells[cell]
+    robot = p.robots[c.arrangement]
+    names = list(c.sites)
+    m = robot.n_joints
+    qcols = [f"q{j}" for j in range(m)]
+    per_step = st[st["point"] == names[0]].sort_values("step")
+    T = int(row["steps"]) + 1  # the steps taken and the judging one
+    T = min(T, len(per_step))
+    q = np.vstack([np.asarray(robot.home, float)[None], per_step[qcols].to_numpy(float)[:T]])
+    phases = per_step["phase"].astype(str).to_numpy()[:T]
+    dist = np.stack([st[st["point"] == nm].sort_values("step")["distance"].to_numpy(float)[:T] for nm in names], 1)
+    target_q = np.asarray([row[f"target_q{j}"] for j in range(m)], float)
+    return robot, q, phases, dist, names, _site_transforms(robot, target_q), row
+
+
+def _kinematics(robot, q):
+    """C MuJoCo's ``MjData`` of ``robot`` at joint positions ``q`` (kinematics only)."""
+    import mujoco
+
+    data = mujoco.MjData(robot.model)
+    data.qpos[np.asarray(robot.qpos_adr)] = q
+    mujoco.mj_kinematics(robot.model, data)
+    return data
+
+
+def _site_transforms(robot, q) -> np.ndarray:
+    data = _kinematics(robot, q)
+    sid = np.asarray(robot.site_ids)
+    T = np.tile(np.eye(4), (len(sid), 1, 1))
+    T[:, :3, :3] = data.site_xmat[sid].reshape(-1, 3, 3)
+    T[:, :3, 3] = data.site_xpos[sid]
+    return T
+
+
+def _chain(robot, q) -> tuple[np.ndarray, np.ndarray]:
+    """World positions of the bodies (base to tip, then the last control point) and of the control points at ``q``."""
+    data = _kinematics(robot, q)
+    sid = np.asarray(robot.site_ids)
+    return np.vstack([data.xpos[1:], data.site_xpos[sid[-1:]]]), data.site_xpos[sid].copy()
+
+
+def _caption(step, T, phase, names, dist) -> str:
+    return f"step {step}/{T}  {phase}\n" + "  ".join(f"{nm}: {d:.3f}" for nm, d in zip(names, dist))
+
+
+def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
+    # A Figure on its own Agg canvas, not pyplot: choosing pyplot's backend here would switch a Jupyter
+    # kernel's inline backend off, and its later plt.show() would draw nothing.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    w, h = size
+    # One view for the whole episode: a cube around the base, the arm's path and the targets.
+    chains = [_chain(robot, qi) for qi in q]
+    seen = np.vstack([np.zeros((1, 3)), *(links for links, _ in chains), targets[:, :3, 3]])
+    centre = 0.5 * (seen.min(0) + seen.max(0))
+    lim = max(0.05, 0.6 * float(np.max(seen.max(0) - seen.min(0))))
+    out = []
+    fig = Figure(figsize=(w / 100, h / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    for t in range(len(q)):
+        fig.clf()
+        ax = fig.add_subplot(projection="3d")
+        ax.set_xlim(centre[0] - lim, centre[0] + lim), ax.set_ylim(centre[1] - lim, centre[1] + lim)
+        ax.set_zlim(centre[2] - lim, centre[2] + lim)
+        ax.set_box_aspect((1, 1, 1))
+        ax.tick_params(labelsize=5)
+        links, points = chains[t]
+        ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
+        ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
+        axis = 0.25 * lim
+        for T in targets:
+            o = T[:3, 3]
+            for k, colour in enumerate(("red", "green", "blue")):
+                e = o + axis * T[:3, k]
+                ax.plot(*np.stack([o, e]).T, "--", color=colour, lw=1, alpha=0.7)
+            ax.scatter(*o, color=np.asarray(TARGET_RGB) / 255, s=40, depthshade=False, marker="o")
+        i = max(0, t - 1)
+        ax.set_title(_caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]), fontsize=6)
+        fig.canvas.draw()
+        out.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    return out
+
+
+def _mujoco_frames(robot, q, phases, dist, names, targets, size):
+    import mujoco
+    from PIL import Image, ImageDraw
+
+    w, h = size
+    try:
+        renderer = mujoco.Renderer(robot.model, height=h, width=w)
+    except Exception as e:  # no OpenGL context: say what to install
+        raise RuntimeError(
+            f"--backend mujoco needs an OpenGL context, and none could be made ({type(e).__name__}: {e}). "
+            "On a GPU machine set MUJOCO_GL=egl (the NVIDIA driver's libEGL); elsewhere install OSMesa "
+            "(e.g. apt install libosmesa6) and set MUJOCO_GL=osmesa; or use the default backend "
+            "(--backend matplotlib), which needs no OpenGL.") from None
+    data = mujoco.MjData(robot.model)
+    out = []
+    try:
+        for t in range(len(q)):
+            data.qpos[np.asarray(robot.qpos_adr)] = q[t]
+            mujoco.mj_forward(robot.model, data)
+            renderer.update_scene(data)
+            scene = renderer.scene
+            for T in targets:
+                if scene.ngeom >= scene.maxgeom:
+                    break
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.02, 0, 0]), T[:3, 3],
+                                    np.eye(3).reshape(-1), np.array([*TARGET_RGB, 255]) / 255)
+                g.emission = 1.0  # unlit: the marker keeps its colour
+                scene.ngeom += 1
+            img = Image.fromarray(renderer.render())
+            i = max(0, t - 1)
+            ImageDraw.Draw(img).text((4, 4), _caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]),
+                                     fill=(255, 255, 255))
+            out.append(np.asarray(img))
+    finally:
+        renderer.close()
+    return out
+
+
+def frames(run_dir, episode: int = 0, cell: int = 0, size=(480, 360), backend: str = "matplotlib") -> list:
+    """The episode's frames, ``(h, w, 3)`` uint8 arrays, one per step plus the start."""
+    if backend not in ("matplotlib", "mujoco"):
+        raise ValueError(f"backend must be 'matplotlib' or 'mujoco', got {backend!r}")
+    w, h = (int(x) for x in size)
+    if w < 32 or h < 32:
+        raise ValueError(f"size must be at least 32x32 pixels, got {w}x{h}")
+    robot, q, phases, dist, names, targets, _ = _episode(Path(run_dir), int(episode), int(cell))
+    draw = _matplotlib_frames if backend == "matplotlib" else _mujoco_frames
+    return draw(robot, q, phases, dist, names, targets, (w, h))
+
+
+def render(run_dir, episode: int = 0, out=None, cell: int = 0, size=(480, 360), fps: float = 10,
+           backend: str = "matplotlib") -> Path:
+    """Write the episode to ``out`` (``.gif``, or ``.mp4`` with ffmpeg; default
+    ``RUN_DIR/episode_<cell>_<episode>.gif``) and return its path."""
+    run_dir = Path(run_dir)
+    out = Path(out) if out is not None else run_dir / f"episode_{cell}_{episode}.gif"
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise ValueError(f"--out must end in .gif or .mp4, got {out.name!r}")
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    if out.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
+        raise RuntimeError("writing an .mp4 needs ffmpeg on the PATH (it is not); write a .gif instead")
+    imgs = frames(run_dir, episode, cell, size, backend)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".gif":
+        from PIL import Image
+
+        first, *rest = [Image.fromarray(f) for f in imgs]
+        first.save(out, save_all=True, append_images=rest, duration=int(round(1000 / fps)), loop=0)
+    else:
+        h, w = imgs[0].shape[:2]
+        cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
+               "-r", str(fps), "-i", "-", "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", str(out)]
+        subprocess.run(cmd, input=b"".join(f.tobytes() for f in imgs), check=True)
+    return out
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size takes WIDTHxHEIGHT in pixels, e.g. 480x360; got {text!r}") from None
+    return w, h
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="kmfjax-render", description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir", help="a run directory written with engine.trace=true")
+    ap.add_argument("--episode", type=int, default=0, help="the episode's number in its cell (default 0)")
+    ap.add_argument("--cell", type=int, default=0, help="the cell (default 0)")
+    ap.add_argument("--out", help="a .gif or .mp4 path (default RUN_DIR/episode_<cell>_<episode>.gif)")
+    ap.add_argument("--size", type=_size, default=(480, 360), help="WIDTHxHEIGHT in pixels (default 480x360)")
+    ap.add_argument("--fps", type=float, default=10, help="frames per second (default 10)")
+    ap.add_argument("--backend", choices=("matplotlib", "mujoco"), default="matplotlib")
+    args = ap.parse_args(argv)
+    try:
+        path = render(args.run_dir, args.episode, args.out, args.cell, args.size, args.fps, args.backend)
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"kmfjax-render: {e}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Structured-config schemas of a run (Hydra ConfigStore), and their validation.
+
+``conf/config.yaml`` starts from ``run_schema`` (``RunSchema``), so a key
+that is not declared here or a value of the wrong type fails when Hydra
+composes the config, with Hydra's own message. Values that have the right
+type but are wrong for the controller, the robot or the plant (``k < 1``,
+``sigma <= 0``, an unknown control-point site, ...) fail in ``kmfjax.app.experiment.plan``
+before any compilation, with a ``ConfigError`` that names the key.
+
+Layout of a composed config (``cfg``)::
+
+    experiment: str          name written into every result row
+    episodes: int            episodes per cell (a cell = arrangement x DOF x task)
+    seed: int                the run's seed: targets and exploration keys
+    sigma: float             success threshold (dq_dist), every controller
+    budget: int              step budget, every controller
+    confirm: int             held frames whose mean pose must be within sigma for success, every controller
+    dofs: [int]              enabled-joint counts, one cell each ([] = plant.n_enabled)
+    arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
+    robot: RobotSchema       a robot spec (kmfjax.sim.robots.make)
+    plant: PlantSchema       kmfjax.sim.plant.PlantConfig
+    controller: <name>_schema  the registered controller's config (kmfjax.control.registry), less sigma, budget, confirm
+    regression: RegressionSchema   kmfjax.control.regression.RegressionConfig
+    task: TaskSchema         random targets or named tasks
+    engine: EngineSchema     chunk size, traces
+    paper: str | None        which paper result to print ours beside
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import field
+from typing import Any, Dict, List, Optional
+
+from kmfjax.engine.rollout import EngineConfig
+from kmfjax.sim.plant import PlantConfig
+from kmfjax.control.regression import RegressionConfig
+
+__all__ = [
+    "ConfigError",
+    "RobotSchema",
+    "PlantSchema",
+    "controller_schema",
+    "CONTROLLER_KEYS",
+    "RegressionSchema",
+    "TaskSchema",
+    "EngineSchema",
+    "ScenarioSchema",
+    "RunSchema",
+    "register",
+    "unknown_key",
+    "PAPER_RESULTS",
+]
+
+PAPER_RESULTS = ("table2", "table4", "robustness")
+
+
+class ConfigError(ValueError):
+    """A configuration value that is wrong for kmfjax; the message starts with the key."""
+
+
+@dataclasses.dataclass
+class RobotSchema:
+    """A robot spec (see ``kmfjax.sim.robots.registry``): one of ``dh``, ``snake`` or ``mjcf``."""
+
+    name: str = "continuum9"
+    convention: Optional[str] = None
+    dh: Optional[List[Any]] = None
+    snake: Optional[Dict[str, Any]] = None
+    mjcf: Optional[str] = None
+    sites: List[str] = field(default_factory=lambda: ["end"])
+    tool: Optional[Dict[str, Any]] = None
+    home: Optional[List[float]] = None
+    gravity: Optional[bool] = None
+    contacts: Optional[bool] = None
+    actuator: Optional[str] = None
+    kp: Optional[float] = None
+    damping: Optional[float] = None
+    armature: Optional[float] = None
+    frictionloss: Optional[float] = None
+    timestep: Optional[float] = None
+    limited: Optional[bool] = None
+    link_radius: Optional[float] = None
+    link_mass: Optional[float] = None
+
+
+def _omegaconf_type(tp):
+    """A type OmegaConf accepts for ``tp`` (``Literal`` -> ``str``, ``X | None`` -> ``Optional[X]``, tuples -> lists)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Literal:
+        return type(args[0])
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        return Optional[_omegaconf_type(inner[0])] if len(inner) == 1 else Any
+    if origin in (tuple, list):
+        return List[_omegaconf_type(args[0]) if args else Any]
+    return tp
+
+
+def _schema_of(cls, name: str, drop=(), extra=()):
+    """A structured-config dataclass with ``cls``'s fields, types and defaults (one source of truth)."""
+    hints = typing.get_type_hints(cls)
+    defaults = cls()
+    fields = list(extra)
+    for f in dataclasses.fields(cls):
+        if f.name in drop:
+            continue
+        value = getattr(defaults, f.name)
+        value = list(value) if isinstance(value, tuple) else value
+        fields.append((f.name, _omegaconf_type(hints[f.name]), field(default=value)))
+    return dataclasses.make_dataclass(name, fields)
+
+
+#: ``kmfjax.sim.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
+PlantSchema = _schema_of(PlantConfig, "PlantSchema")
+#: Keys every controller node has beside its settings: ``name`` (the registered controller), ``label``
+#: (its name in the results, e.g. ``kmf_paper``; default: ``name``) and ``module`` (a Python module to
+#: import before the plan, which registers a controller of one's own; ``kmfjax.control.registry``).
+CONTROLLER_KEYS = ("name", "label", "module")
+
+
+def controller_schema(spec) -> type:
+    """The structured config of one registered controller (``kmfjax.control.registry.ControllerSpec``): its config
+    dataclass's fields less the shared ones (``sigma``, ``budget``, ``confirm``: top-level keys) and the
+    config groups (KMF's ``regression``), plus ``name``, ``label`` and ``module``. ``conf/controller/*.yaml``
+    start from it (``defaults: [<name>_schema, _self_]``), so a key that controller does not have fails
+    when Hydra composes the config."""
+    from kmfjax.control.registry import SHARED
+
+    title = "".join(part.capitalize() for part in spec.name.split("_"))
+    return _schema_of(spec.config, f"{title}ControllerSchema", drop=SHARED + tuple(spec.groups),
+                      extra=[("name", str, field(default=spec.name)), ("label", Optional[str], field(default=None)),
+                             ("module", Optional[str], field(default=None))])
+
+
+#: ``kmfjax.control.regression.RegressionConfig``.
+RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
+
+
+@dataclasses.dataclass
+class TaskSchema:
+    """Targets: ``kind="random"`` (joints uniform in ``+-q_range``) or ``"named"`` (``names``)."""
+
+    kind: str = "random"
+    names: List[str] = field(default_factory=list)
+    q_range: float = 0.6
+    min_dist: float = 0.0
+    candidates: int = 16
+
+
+#: ``kmfjax.engine.rollout.EngineConfig`` (less ``change_step`` and ``reset_memory``, which come from the
+#: scenario) plus ``compilation_cache`` and ``programs``.
+EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "reset_memory", "chunk_size"),
+                          extra=[("chunk_size", Optional[int], field(default=None)),
+                                 ("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla")),
+                                 ("programs", bool, field(default=True))])
+EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmfjax.app.plan.default_chunk_size``, 64 on a
+    CPU, where a chunk takes seconds and the progress bar moves per chunk, 256 on an accelerator); ``trace`` writes ``steps.parquet``; the tracker's
+    noise and marker dropouts (``kmfjax.sim.tracker``);
+    ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
+    ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
+    ``traced_numbers``: the controller's float settings as data, one program for every value (default;
+    ``false``: one program per value);
+    ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
+    ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles;
+    ``programs``: also keep the episode programs themselves in its ``programs/`` folder
+    (``kmfjax.engine.program_store``), so that a warm start does not trace them either (``false``: off)."""
+
+
+@dataclasses.dataclass
+class ScenarioSchema:
+    """``name`` (written into the results); ``link_factor != 1`` scales DH row ``link``'s lengths
+    (``a`` and ``d``, 1-based) of the true robot, while a model-based controller keeps the original:
+    from the start (``change_step = 0``, a robot changed between episodes) or from step
+    ``change_step`` on (mid-episode; ``reset_memory`` then empties KMF's memory at the change)."""
+
+    name: str = "nominal"
+    link: int = 5
+    link_factor: float = 1.0
+    change_step: int = 0
+    reset_memory: bool = False
+
+
+@dataclasses.dataclass
+class RunSchema:
+    experiment: str = "custom"
+    episodes: int = 100
+    seed: int = 0
+    sigma: float = 0.03
+    budget: int = 150
+    confirm: int = 3
+    dofs: List[int] = field(default_factory=list)
+    arrangements: Dict[str, List[str]] = field(default_factory=dict)
+    progress: bool = True
+    paper: Optional[str] = None
+    robot: RobotSchema = field(default_factory=RobotSchema)
+    plant: PlantSchema = field(default_factory=PlantSchema)
+    # Each controller option brings its own schema (``controller_schema``); a controller of one's own
+    # may come without one (its keys are checked by ``kmfjax.app.experiment.plan`` against its config).
+    controller: Any = None
+    regression: RegressionSchema = field(default_factory=RegressionSchema)
+    task: TaskSchema = field(default_factory=TaskSchema)
+    engine: EngineSchema = field(default_factory=EngineSchema)
+    scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
+
+
+def _known_fields(node) -> list[str] | None:
+    """The keys a schema node accepts (``None``: any key, e.g. a dict or a list)."""
+    if node == "controller":  # every registered controller's keys (the chosen one is checked by the plan)
+        from kmfjax.control import registry
+
+        return sorted({f.name for n in registry.names() for f in dataclasses.fields(controller_schema(registry.get(n)))})
+    if dataclasses.is_dataclass(node):
+        return [f.name for f in dataclasses.fields(node)]
+    return None
+
+
+def unknown_key(path: str, extra=()) -> str | None:
+    """What is wrong with the dotted key ``path`` of a run config (``RunSchema``), or ``None`` if it is known.
+
+    The message names the first unknown part and suggests the closest known key (``difflib``), e.g.
+    ``unknown_key("controler.k")`` -> ``"unknown key; did you mean controller.k?"``. ``extra``: more names
+    accepted at the top level (the config groups). Keys below a node of free form (``arrangements``,
+    ``robot.snake``, a list) are not checked.
+    """
+    import difflib
+
+    parts = path.split(".")
+    node = RunSchema
+    for i, part in enumerate(parts):
+        fields = _known_fields(node)
+        if fields is None:
+            return None
+        choices = list(fields) + (list(extra) if i == 0 else [])
+        if part not in choices:
+            close = difflib.get_close_matches(part, choices, n=1, cutoff=0.6)
+            where = ".".join(parts[:i])
+            if close:
+                return f"unknown key; did you mean {'.'.join([*parts[:i], close[0], *parts[i + 1:]])}?"
+            return f"unknown key; the keys{' of ' + where if where else ''} are {sorted(choices)}"
+        if node is RunSchema and part == "controller":
+            node = "controller"
+        elif dataclasses.is_dataclass(node):
+            node = typing.get_type_hints(node).get(part)
+        else:
+            node = None
+    return None
+
+
+_registered = False
+
+
+def register() -> None:
+    """Store ``RunSchema`` as ``run_schema`` and every registered controller's schema as
+    ``controller/<name>_schema`` in Hydra's ConfigStore (idempotent)."""
+    global _registered
+    if _registered:
+        return
+    from hydra.core.config_store import ConfigStore
+
+    from kmfjax.control import registry
+
+    store = ConfigStore.instance()
+    store.store(name="run_schema", node=RunSchema)
+    for name in registry.names():
+        store.store(group="controller", name=f"{name}_schema", node=controller_schema(registry.get(name)))
+    _registered = True

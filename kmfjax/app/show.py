@@ -1,0 +1,235 @@
+"""``kmfjax-show RUN_DIR|SWEEP_DIR ...``: a finished run's or sweep's tables, and its figures as PNG.
+
+Prints, for the episodes of every complete run under the paths (``kmfjax.app.results.load``):
+
+- the jobs that are not complete, if any (``kmfjax.app.job_status``);
+- one row per group of episodes: success with its Wilson 95% interval, steps (median and quartiles,
+  failures counted at the budget; and the median of the successes), failures by reason, the median
+  final distance. Groups are the settings that differ between the episodes (controller, scenario,
+  robot, arrangement, joint count, task, and each swept override such as ``controller.k``);
+- each run's comparison with the paper, where the run made one (``summary.json``);
+- a single run's times (``summary.json``: the run, the episode programs, compiling).
+
+``--figures DIR`` also writes ``success.png`` (success per group with its interval), ``steps.png``
+(the fraction of episodes at the target against the step), ``final_dist.png`` (final distances
+against ``sigma``) and, for traced runs (``engine.trace=true``), ``distance.png`` (median distance to
+the target against the step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from kmfjax.app.job_status import run_overrides
+from kmfjax.analysis.paper import cell_stats, format_table
+from kmfjax.app.results import load
+
+__all__ = ["group_keys", "group_table", "write_figures", "main", "FIGURES"]
+
+#: The figures ``--figures`` writes (``distance.png`` only for traced runs).
+FIGURES = ("success.png", "steps.png", "final_dist.png", "distance.png")
+
+#: Columns of the episodes table that can tell groups apart, in the order they are shown.
+_SETTINGS = ("experiment", "controller", "scenario", "robot", "arrangement", "n_points", "dof", "task", "seed",
+             "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate")
+
+
+def group_keys(ep: pd.DataFrame) -> list[str]:
+    """The settings that differ between the episodes of ``ep``: the built-in columns of ``_SETTINGS`` and the
+    runs' command-line overrides (``controller.k``, ``tracker``, ...), each where it takes several values."""
+    overrides: list[str] = []
+    for run_dir in ep["run_dir"].unique() if "run_dir" in ep else ():
+        overrides += [k for k in run_overrides(run_dir) if k not in overrides and k not in _SETTINGS]
+    keys = [k for k in (*_SETTINGS, *overrides) if k in ep.columns]
+    keys = [k for k in keys if ep[k].astype(str).nunique() > 1]
+    if "arrangement" in keys and "n_points" in keys:  # one tells the other
+        keys.remove("n_points")
+    return keys
+
+
+def group_table(ep: pd.DataFrame, keys=None) -> pd.DataFrame:
+    """One row per group of ``ep`` (``keys``, default ``group_keys(ep)``): episodes, success and its Wilson 95%
+    interval, steps (median, quartiles; failures at the budget), steps of the successes, failures by reason
+    and the median final distance."""
+    keys = group_keys(ep) if keys is None else list(keys)
+    rows = []
+    for values, g in _groups(ep, keys):
+        s = cell_stats(g)
+        reasons = g.loc[~g["success"], "failure_reason"].astype(str).value_counts()
+        rows.append({**dict(zip(keys, values)), "episodes": s["episodes"],
+                     "success": f"{s['successes']}/{s['episodes']} = {s['success_rate']:.3f}",
+                     "CI95": f"[{s['ci_low']:.3f}, {s['ci_high']:.3f}]",
+                     "steps": f"{s['steps_median']:.0f} ({s['steps_q25']:.0f}-{s['steps_q75']:.0f})",
+                     "steps (successes)": s["steps_success_median"],
+                     "failures": ", ".join(f"{k} {v}" for k, v in reasons.items() if v) or "-",
+                     "final dist": float(g["final_dist_max"].median())})
+    return pd.DataFrame(rows)
+
+
+def _groups(ep: pd.DataFrame, keys: list[str]):
+    """``(values, episodes)`` per group of ``ep`` by ``keys`` (values as strings, in order of appearance)."""
+    if not keys:
+        yield (), ep
+        return
+    for values, g in ep.groupby([ep[k].astype(str) for k in keys], sort=False):
+        yield (values if isinstance(values, tuple) else (values,)), g
+
+
+def _labelled(ep: pd.DataFrame, keys: list[str]):
+    """``(label, episodes)`` per group: ``"controller=kmf, sigma=0.03"`` (``"all episodes"`` without keys)."""
+    for values, g in _groups(ep, keys):
+        yield ", ".join(f"{k}={v}" for k, v in zip(keys, values)) or "all episodes", g
+
+
+def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, keys=None) -> list[Path]:
+    """Write the standard figures of ``ep`` (``FIGURES``) into ``out_dir``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from kmfjax.analysis.stats import wilson_interval
+
+    keys = group_keys(ep) if keys is None else list(keys)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    groups = list(_labelled(ep, keys))
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(7, 0.45 * len(groups) + 1.2))
+    for i, (name, g) in enumerate(groups):
+        n, s = len(g), int(g["success"].sum())
+        lo, hi = wilson_interval(s, n)
+        ax.barh(i, s / n, color="tab:blue", alpha=0.7)
+        ax.errorbar(s / n, i, xerr=[[s / n - lo], [hi - s / n]], color="k", capsize=3)
+    ax.set_yticks(range(len(groups)), [n for n, _ in groups])
+    ax.set_xlim(0, 1)
+    ax.invert_yaxis()
+    ax.set_xlabel("success (Wilson 95% interval)")
+    paths.append(_save(fig, out / "success.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, g in groups:
+        budget = int(g["budget"].max())
+        t = np.arange(budget + 1)
+        reached = np.sort(g.loc[g["success"], "steps"].to_numpy())
+        ax.step(t, np.searchsorted(reached, t, side="right") / len(g), where="post", label=name)
+    ax.set_xlabel("controller step")
+    ax.set_ylabel("fraction of episodes at the target")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, out / "steps.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    d = ep["final_dist_max"].clip(lower=1e-6)
+    bins = np.logspace(np.log10(d.min()), np.log10(max(d.max(), d.min() * 10)), 40)
+    for name, g in groups:
+        ax.hist(g["final_dist_max"].clip(lower=1e-6), bins=bins, histtype="step", label=name)
+    for sigma in sorted(set(ep["sigma"])):
+        ax.axvline(sigma, color="k", ls="--", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("final distance to the target (worst control point); dashed: sigma")
+    ax.set_ylabel("episodes")
+    ax.legend(fontsize=7)
+    paths.append(_save(fig, out / "final_dist.png"))
+
+    if steps is not None and len(steps):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        worst = steps.groupby(["run_dir", "cell", "episode", "step"], sort=False)["distance"].max().reset_index()
+        info = ep[["run_dir", "cell", "episode", *keys]].drop_duplicates()
+        worst = worst.merge(info, on=["run_dir", "cell", "episode"], how="inner")
+        for name, g in _labelled(worst, keys):
+            med = g.groupby("step")["distance"].median()
+            ax.plot(med.index, med.to_numpy(), label=name)
+        ax.set_yscale("log")
+        ax.set_xlabel("controller step")
+        ax.set_ylabel("median distance to the target (worst point)")
+        ax.legend(fontsize=7)
+        paths.append(_save(fig, out / "distance.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _summaries(ep: pd.DataFrame) -> list[tuple[str, dict]]:
+    out = []
+    for run_dir in ep["run_dir"].unique():
+        f = Path(run_dir) / "summary.json"
+        if f.is_file():
+            out.append((str(run_dir), json.loads(f.read_text())))
+    return out
+
+
+def main(argv=None) -> int:
+    """``kmfjax-show DIR...``: print the tables of finished runs or sweeps (and write their figures).
+
+    Exit status 0, or 2 when no finished run is found under the paths.
+    """
+    ap = argparse.ArgumentParser(prog="kmfjax-show", description=main.__doc__.splitlines()[0])
+    ap.add_argument("paths", nargs="+", help="run or sweep directories, or globs")
+    ap.add_argument("--figures", metavar="DIR", help="also write the standard figures there as PNG")
+    ap.add_argument("--by", nargs="+", metavar="KEY", help="group by these columns instead of the ones that differ")
+    args = ap.parse_args(argv)
+    try:
+        ep = load(args.paths, failed="ignore")
+    except FileNotFoundError as e:
+        print(f"kmfjax-show: {e}", file=sys.stderr)
+        return 2
+    keys = args.by if args.by else group_keys(ep)
+    missing = [k for k in keys if k not in ep.columns]
+    if missing:
+        print(f"kmfjax-show: --by {missing}: no such column; the columns are {sorted(map(str, ep.columns))}",
+              file=sys.stderr)
+        return 2
+    bad = ep.attrs.get("failed_jobs", [])
+    runs = ep["run_dir"].nunique()
+    print(f"{len(ep)} episodes from {runs} finished run(s) under {' '.join(args.paths)}")
+    if bad:
+        print(f"{len(bad)} job(s) not complete and not in the tables (kmfjax-jobs {' '.join(args.paths)}):")
+        for b in bad:
+            print(f"  {b['run_dir']}: {b['status']}{': ' + str(b['error']) if b.get('error') else ''}")
+    with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250):
+        print(f"\nSuccess and steps{' by ' + ', '.join(keys) if keys else ''} (steps: median (q25-q75), "
+              "failures counted at the budget):")
+        print(group_table(ep, keys).to_string(index=False))
+        summaries = _summaries(ep)
+        for run_dir, s in summaries:
+            for name, title in (("paper_comparison", "beside the paper"),
+                                ("points_comparison", "more control points against fewer, paired")):
+                if s.get(name):
+                    print(f"\n{s.get('paper') or s['experiment']} {title} ({run_dir}):")
+                    print(format_table(pd.DataFrame(s[name])))
+        if runs == 1 and summaries:
+            s = summaries[0][1]
+            print(f"\nTimes: {s['wall_s']:.1f} s for the run on {s.get('backend')}"
+                  + (f", {s['chunks_wall_s']:.1f} s of it in the episode programs" if "chunks_wall_s" in s else "")
+                  + (f", {s['compile_s']:.1f} s tracing and compiling" if s.get("compile_s") is not None else ""))
+    if args.figures:
+        steps = None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                steps = load(args.paths, table="steps", failed="ignore")
+        except FileNotFoundError:
+            pass  # not traced: no distance figure
+        for path in write_figures(ep, args.figures, steps, keys):
+            print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

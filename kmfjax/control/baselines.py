@@ -1,0 +1,302 @@
+"""Baseline controllers, run by the same engine on the same episodes as the KMF controller.
+
+Both command a damped least-squares step toward the same intermediate target
+as KMF (``sclerp(q_i, d_f, t)`` with ``t = min(1, step_size / dq_dist)``, the
+shared per-step motion bound in task space), on the stacked control-point
+twists ``e (6 n,)``: for point ``i``, ``[t_target - t_now (3), rotvec(r_target
+r_now^*) (3)]``, both in the world frame. The joint step is
+
+    b = J^T (J J^T + damping^2 I)^-1 e,  clipped to +-max_joint_step,
+
+and the episode ends as KMF's does (every point within ``sigma``, or
+``budget`` commands, or a non-finite value).
+
+- ``broyden`` (``BroydenConfig``): model-less. It sees what KMF sees (poses
+  and its own commands) and the same actuator mask (the oracle ``S``). It
+  estimates ``J (6 n, m)`` by one finite-difference probe per active
+  actuator at the start (``probe`` rad; counted as exploration steps, against
+  the budget) and then updates it after every step with Broyden's rank-one
+  secant update ``J += (y - J s) s^T / (s^T s)`` (``s``: the command, ``y``:
+  the observed twist).
+- ``dls`` (``DLSConfig``): the model-based oracle. It knows the robot's
+  model (a ``Plant``, the nominal one: with a changed robot it keeps the
+  original model) and reads the joint positions; ``J`` is the true Jacobian
+  of the model's forward kinematics at those joints (``mjx.jac``),
+  restricted to the enabled joints.
+
+The state is a ``BaselineState`` with the fields the engine reads (``phase``,
+``steps``, ``success``, ``reason``, ...), named as in ``ControllerState``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from kmfjax.dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
+from kmfjax.control.registry import Controller, register
+from kmfjax.control.termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
+
+__all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyden_step", "dls_step", "broyden", "dls",
+           "twist"]
+
+
+@dataclasses.dataclass(frozen=True)
+class _StepConfig:
+    """Settings both baselines share: the success criterion, the budget and the step."""
+
+    sigma: float = 0.03
+    budget: int = 150
+    step_size: float = 0.08
+    damping: float = 0.02
+    max_joint_step: float = 0.1
+    confirm: int = 3
+
+    def __post_init__(self):
+        def bad(key, msg):
+            raise ValueError(f"controller.{key} {msg}")
+
+        check_episode_settings(self)
+        check_confirm(self.confirm)
+        if not self.damping >= 0:
+            bad("damping", f"must be >= 0, got {self.damping}")
+        if not self.max_joint_step > 0:
+            bad("max_joint_step", f"must be > 0, got {self.max_joint_step}")
+
+
+@dataclasses.dataclass(frozen=True)
+class BroydenConfig(_StepConfig):
+    """Broyden's method on the task Jacobian (hashable: a static argument).
+
+    ``probe``: finite-difference step per actuator (rad); ``damping``: the
+    damped pseudo-inverse's lambda; ``max_joint_step``: the clip on each joint
+    increment (rad).
+    """
+
+    probe: float = 0.05
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.probe > 0:
+            raise ValueError(f"controller.probe must be > 0, got {self.probe}")
+
+
+@dataclasses.dataclass(frozen=True)
+class DLSConfig(_StepConfig):
+    """Damped least squares with the model's true Jacobian (the oracle)."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class BaselineState:
+    """``J (6 n, m)`` (Broyden's estimate; unused by DLS), ``S (n, m)``, ``probe_index``, the last
+    command and poses, and the engine's bookkeeping fields (as in ``ControllerState``)."""
+
+    S: jax.Array
+    J: jax.Array
+    phase: jax.Array
+    steps: jax.Array
+    explore_steps: jax.Array
+    discovery_steps: jax.Array
+    probe_index: jax.Array
+    last_b: jax.Array
+    last_pose: jax.Array
+    has_last: jax.Array
+    confirmation: Confirmation
+    noise_floor: jax.Array
+    confirm_frames: jax.Array
+    success: jax.Array
+    reason: jax.Array
+    key: jax.Array
+
+
+def twist(p: jax.Array, q: jax.Array) -> jax.Array:
+    """World-frame twist from pose ``p`` to pose ``q`` (DQs ``(..., 8)``): ``(..., 6)`` = [dt, rotvec]."""
+    dt = dq_translation(q) - dq_translation(p)
+    r = qcanonical(qmul(q[..., :4], qconj(p[..., :4])))
+    return jnp.concatenate([dt, 2.0 * qlog(r)[..., 1:]], axis=-1)
+
+
+def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tracker_noise=(0.0, 0.0), settles=False) -> BaselineState:
+    """Initial state; ``tracker_noise`` as for KMF (``kmfjax.control.kmf.init``): the shared termination uses it."""
+    n, m = int(n_points), int(n_actuators)
+    if S is None:
+        raise ValueError("the baselines need the actuator mask S (n, m) (the oracle assignment)")
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    probing = isinstance(config, BroydenConfig)
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
+    return BaselineState(
+        S=jnp.asarray(S, dtype),
+        J=jnp.zeros((6 * n, m), dtype),
+        phase=i32(EXPLORE if probing else EXPLOIT),
+        steps=i32(0),
+        explore_steps=i32(0),
+        discovery_steps=i32(0),
+        probe_index=i32(0 if probing else m),
+        last_b=jnp.zeros((m,), dtype),
+        last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
+        has_last=jnp.asarray(False),
+        confirmation=confirmation,
+        noise_floor=noise_floor,
+        confirm_frames=confirm_frames,
+        success=jnp.asarray(False),
+        reason=i32(REASON_NONE),
+        key=key,
+    )
+
+
+def _dls_step(J, e, damping, max_step):
+    JJ = J @ J.T + (damping**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    b = J.T @ jnp.linalg.solve(JJ, e)
+    return jnp.clip(b, -max_step, max_step)
+
+
+def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
+    """Broyden's estimate after the last command, and the probe plan: ``(J, probing, b_probe, probe_index)``.
+
+    The first ``m`` steps probe one active actuator each (an inactive one is skipped without a step); a
+    probe's response sets its column of ``J``, every later command updates ``J`` by the secant rule.
+    """
+    m = state.S.shape[1]
+    dtype = state.S.dtype
+    J = state.J
+    y = twist(state.last_pose, obs).reshape(-1)
+    s = state.last_b
+    was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
+    j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
+    # times the reciprocal: what XLA makes of a division by a constant, so that the probe as data
+    # (kmfjax.engine.traced) gives the same bits as the probe compiled in
+    J_probe = J.at[:, j_last].set(y * (1.0 / config.probe))
+    ss = jnp.dot(s, s)
+    J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
+    J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
+    j = jnp.clip(state.probe_index, 0, m - 1)
+    probing = state.probe_index < m
+    b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
+    return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
+
+
+def _step(config, state: BaselineState, observation, targets, learn, jacobian):
+    """The step both baselines share: ``learn(state, obs, active) -> (J, probing, b_probe, probe_index)`` (the
+    state's own estimate and probe plan) and ``jacobian(J) -> (6 n, m)``, the Jacobian the damped
+    least-squares command uses. Returns ``(state, b (m,), info)``.
+
+    A frame with a control point missing (NaN) is a hold, as for KMF (``kmfjax.control.termination``).
+    """
+    dtype = state.S.dtype
+    seen = ~jnp.any(missing(observation.astype(dtype)))
+    obs = fill_missing(observation.astype(dtype), state.last_pose)
+    targets = targets.astype(dtype)
+    finished = state.phase == DONE
+    active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
+    J, probing, b_probe, probe_index = learn(state, obs, active)
+
+    dist = dq_dist(obs, targets)
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+                                                   state.confirm_frames, seen & ~probing)
+    numerical = ~jnp.all(jnp.isfinite(J))
+    out_of_budget = state.steps >= config.budget
+
+    t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
+    inter = sclerp(obs, targets, t)
+    e = twist(obs, inter).reshape(-1)
+    b_move = _dls_step(jacobian(J), e, config.damping, config.max_joint_step) * active
+    b = jnp.where(probing, b_probe, b_move)
+    numerical = numerical | ~jnp.all(jnp.isfinite(b))
+    stop = (reached & ~probing) | out_of_budget | numerical
+    b = jnp.where(stop, jnp.zeros_like(b), b)
+    sent = ~stop & jnp.any(b != 0)
+    counted = ~stop & (~probing | (jnp.sum(jnp.abs(b)) > 0))
+    phase = jnp.where(stop, DONE, jnp.where(probing, EXPLORE, EXPLOIT)).astype(jnp.int32)
+    reason = jnp.where(numerical, REASON_NUMERICAL, jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE))
+    new = BaselineState(
+        S=state.S,
+        J=J,
+        phase=phase,
+        steps=state.steps + counted.astype(jnp.int32),
+        explore_steps=state.explore_steps + (counted & probing).astype(jnp.int32),
+        discovery_steps=state.discovery_steps,
+        probe_index=probe_index,
+        last_b=b,
+        last_pose=obs,
+        has_last=sent,
+        confirmation=confirmation,
+        noise_floor=state.noise_floor,
+        confirm_frames=state.confirm_frames,
+        success=reached & ~numerical & ~probing,
+        reason=reason.astype(jnp.int32),
+        key=state.key,
+    )
+    # A hold (a point missing, or confirming success): learn nothing, count the step; out of
+    # budget, stop.
+    pause = ~seen | confirming
+    held = dataclasses.replace(
+        state,
+        confirmation=confirmation,
+        phase=jnp.where(out_of_budget, DONE, state.phase).astype(jnp.int32),
+        steps=state.steps + (~out_of_budget).astype(jnp.int32),
+        reason=jnp.where(out_of_budget, REASON_BUDGET, state.reason).astype(jnp.int32),
+    )
+    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
+    b = jnp.where(pause, jnp.zeros_like(b), b)
+    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+    b = jnp.where(finished, jnp.zeros_like(b), b)
+    shown = jnp.where(pause & ~finished & ~out_of_budget, HOLD, new.phase).astype(jnp.int32)
+    return new, b, {"phase": shown, "dist": dist, "done": new.phase == DONE}
+
+
+def _no_learning(state: BaselineState, obs, active):
+    """DLS learns nothing and never probes."""
+    return state.J, jnp.asarray(False), jnp.zeros_like(state.last_b), state.probe_index
+
+
+def broyden_step(config: BroydenConfig, state: BaselineState, observation, targets):
+    """One Broyden step (poses only): ``(state, b (m,), info)``."""
+    return _step(config, state, observation, targets, lambda st, obs, active: _broyden_learn(config, st, obs, active), lambda J: J)
+
+
+def dls_step(config: DLSConfig, state: BaselineState, observation, targets, joints, model):
+    """One DLS step with the model's true Jacobian at ``joints (m,)``: ``(state, b (m,), info)``.
+
+    ``model``: ``kmfjax.control.registry.Aux``-like, with ``jacobian(q) -> (6 n, m)`` (the model's task
+    Jacobian, zero in the columns of joints that are not enabled)."""
+    dtype = state.S.dtype
+
+    def jacobian(J):
+        return model.jacobian(joints.astype(dtype)).astype(dtype)
+
+    return _step(config, state, observation, targets, _no_learning, jacobian)
+
+
+def step(config, state: BaselineState, observation, targets, joints=None, model=None):
+    """One step of either baseline: ``(state, b (m,), info)``; ``joints`` and ``model`` (an ``Aux``) are used by DLS only."""
+    if isinstance(config, DLSConfig):
+        return dls_step(config, state, observation, targets, joints, model)
+    return broyden_step(config, state, observation, targets)
+
+
+def broyden(config: BroydenConfig) -> Controller:
+    """Broyden's method as a ``kmfjax.control.registry.Controller`` (registered as ``"broyden"``): poses only, up to
+    ``m`` probe steps beyond the budget (skipped inactive actuators)."""
+    return Controller(
+        init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
+                                                       settles=settles),
+        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets),
+        extra_steps=lambda m: int(m), needs_S=True, needs_model=False)
+
+
+def dls(config: DLSConfig) -> Controller:
+    """The model-based oracle as a ``kmfjax.control.registry.Controller`` (registered as ``"dls"``): it is given the
+    joint positions and its model (``needs_model``)."""
+    return Controller(
+        init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
+                                                       settles=settles),
+        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints, aux),
+        needs_S=True, needs_model=True)
+
+
+register("broyden", BroydenConfig, broyden)
+register("dls", DLSConfig, dls)

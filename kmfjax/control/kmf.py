@@ -1,0 +1,578 @@
+"""The kinematic-model-free multi-point controller (paper Section 4, docs/design.md section 3).
+
+Pure functions on an immutable state: ``init(config, key, n, m, S)`` and
+``step(config, state, observation, targets) -> (state, b, info)``.
+
+What the controller can see is structural: ``step`` receives only the
+tracked control-point poses (``observation (n, 8)``, DQs) and the targets
+``(n, 8)``; it returns the increment ``b (m,)`` to send. It knows what it
+commanded (stored in its memory) and never joint angles; this module does not
+import the plant.
+
+One call of ``step`` handles the observation that the previous command
+produced, then decides the next command:
+
+1. **Record.** If a command was sent, store ``(pose before, dq_rel(before,
+   now), b)`` for every point in the memory (probe moves included).
+2. **Discrepancy.** If that command was an exploitation step and, for any
+   point, ``dq_dist(observed displacement, predicted displacement) >
+   discrepancy``, the next ``n_explore`` steps explore.
+3. **Termination.** Success when every point is within ``sigma`` of its
+   target; failure when ``budget`` commands (discovery excluded) were sent.
+4. **Discovery** (``discovery="probe"``): actuator ``j`` is moved by
+   ``+probe`` and back by ``-probe``; point ``i`` is assigned actuator ``j``
+   when its pose moved by more than ``probe_threshold`` (``S``, Eq. 17).
+   These ``2 m`` steps are counted separately and not against the budget.
+   ``discovery="oracle"`` takes ``S`` from the caller (read from the simulator).
+5. **Exploration**: ``b`` uniform in ``[-tau, tau]`` on the discovered
+   actuators, ``n_explore`` steps at the start and after a discrepancy.
+6. **Exploitation**: for each point ``i``, the intermediate target
+   ``d_t = sclerp(q_i, d_f, t)`` with ``t = min(1, step_size / dq_dist(q_i,
+   d_f))`` (so one step asks for at most ``step_size`` of ``dq_dist``), the
+   desired displacement ``dq_rel(q_i, d_t)``, the ``k`` memory entries whose
+   recorded pose of point ``i`` is nearest to ``q_i`` (Eqs. 22-23; actuator
+   rows outside ``s_i`` zeroed), weights ``w_i = dqreg(...)`` (Eq. 25) and the
+   proposal ``b_i = A_i w_i`` (Eq. 24). The sent command combines the
+   proposals (``combine``):
+
+   - ``"mean"``: Eq. 26 with the last row of ``H`` (``h_weights``, default
+     all ones): ``b = sum_r eta_r b_r / sum_r eta_r``, i.e. ``b'_n``, the
+     averaged actuation of the end effector's row;
+   - ``"per_actuator"``: actuator ``j`` gets the mean of ``b_r[j]`` over the
+     points ``r`` that it moves (``S[r, j] = 1``);
+   - ``"end_effector"``: the last point's proposal alone;
+   - ``"fused"``: Eq. 29: one ``w`` for all points with a shared neighbour
+     set (nearest by summed distance), ``b = A_n w``.
+
+   The prediction used by step 2 is ``dqlc(psi_i, w_i)`` per point.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from kmfjax.dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
+from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
+                      REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED, REASONS, check_episode_settings)
+from kmfjax.control.memory import Memory, init_memory, nearest, nearest_fused, push
+from kmfjax.control.registry import Controller, register
+from kmfjax.control.regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
+                         robust_weights)
+from kmfjax.control.termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
+
+__all__ = ["KMFConfig", "ControllerState", "init", "step", "controller", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
+
+@dataclasses.dataclass(frozen=True)
+class KMFConfig:
+    """Controller settings (hashable: a static argument of the compiled episode).
+
+    ``sigma`` and ``budget`` are the success criterion and the step budget
+    (the paper: 0.03 and 150); ``confirm`` is the shared termination's
+    number of held frames (``kmfjax.control.termination``). The rest are the open
+    choices of docs/design.md section 3 and the mechanisms for real trackers
+    and servos of docs/real-conditions.md, with defaults chosen on training
+    targets (``seed=0``; continuum9, 3 points at links 3, 6, 9, random
+    targets with joints uniform in +-0.6 rad, budget 150) and reported on
+    test targets (``seed=1000``) in docs/real-conditions.md.
+
+    The paper's form (``conf/controller/kmf_paper.yaml``): ``k=12``,
+    ``capacity=64``, ``n_explore=6``, ``n_reexplore=None`` (re-explore
+    ``n_explore`` steps after every discrepancy above ``discrepancy``),
+    ``weights="free"``, ``dither=0``, ``surprise="fixed"``,
+    ``trust="fixed"``. Its settings were chosen on the kinematic plant with
+    an exact tracker (``experiments/sweep_defaults.py``, 256 targets): ``k``
+    8 -> 0.69, 10 -> 0.97, 12 -> 0.99 (the paper's k = 4 cannot span 9
+    actuators); ``combine`` fused 0.99-1.00, per_actuator 0.61, mean (Eq. 26)
+    0.13, end_effector 0.02; ``tau`` 0.03 (0.02 -> 0.992, 0.1 -> 0.88);
+    ``step_size`` 0.08, ``discrepancy`` 0.02 (0.05 to 0.12 and 0.01 to 0.05
+    all gave 0.96-1.00, these the fewest steps).
+
+    The defaults were chosen on seed 0 (64 to 128 targets a scenario, CPU)
+    and each was switched back on its own on the test targets
+    (``experiments/ablation.py``, seed 1000, 200 targets; paired differences
+    in success against the defaults, in points, on nominal / tracker noise
+    2 mm and 1 degree / soft_servo / link_change_mid):
+    ``weights="free"`` 0 / -1 / **-95** (27 episodes ``numerical``) / 0;
+    ``n_explore=6`` (fewer steps than joints: the least-norm model cannot
+    span them) -92.5 / -93.5 / -92 / -93.5; ``trust="fixed"`` 0 / -2 / **-65** / 0;
+    ``k=12, capacity=64`` 0 / -4 / -11 / 0; ``confirm=1`` 0 / **-18.5** /
+    **-38.5** / 0; ``n_reexplore=12`` (re-explore after a surprise) 0 / 0 /
+    **-94.5** / 0, and 12 more steps on the nominal task; ``dither=0`` 0 /
+    -0.5 / +1 / 0 and ``robust="huber"`` 0 / +0.5 / +2 / 0, neither
+    distinguishable from 0 (the dither is kept, Huber is an option). Details
+    and intervals: docs/real-conditions.md. With ``k=16`` of ``capacity=80``
+    and 10 command iterations a step costs no more than the paper's form
+    (``experiments/bench.py --controllers kmf,kmf_paper``).
+    """
+
+    k: int = 16
+    sigma: float = 0.03
+    budget: int = 150
+    step_size: float = 0.08
+    tau: float = 0.03
+    n_explore: int | None = None
+    n_reexplore: int | None = 0
+    discrepancy: float = 0.02
+    capacity: int = 80
+    combine: Literal["mean", "per_actuator", "end_effector", "fused"] = "fused"
+    h_weights: tuple[float, ...] | None = None
+    discovery: Literal["probe", "oracle"] = "oracle"
+    probe: float = 0.05
+    probe_threshold: float = 1e-4
+    regression: RegressionConfig = RegressionConfig()
+    weights: Literal["free", "least_norm"] = "least_norm"
+    interpolation: Literal["screw", "decoupled"] = "screw"
+    max_joint_step: float = 0.1
+    lift_ridge: float = 1e-3
+    dither: float = 0.01
+    confirm: int = 3
+    surprise: Literal["fixed", "median", "spec"] = "spec"
+    surprise_window: int = 16
+    surprise_factor: float = 4.0
+    robust: Literal["none", "huber"] = "none"
+    trust: Literal["fixed", "adaptive"] = "adaptive"
+    trust_shrink: float = 0.5
+    trust_grow: float = 1.5
+    trust_min: float = 0.01
+    trust_margin: float = 2.0
+
+    def __post_init__(self):
+        def bad(key, msg):
+            raise ValueError(f"controller.{key} {msg}")
+
+        if int(self.k) < 1:
+            bad("k", f"must be >= 1, got {self.k}")
+        if int(self.capacity) < 1:
+            bad("capacity", f"must be >= 1, got {self.capacity}")
+        if int(self.k) > int(self.capacity):
+            bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
+        check_episode_settings(self)
+        check_confirm(self.confirm)
+        if not self.tau >= 0:
+            bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
+        if self.n_explore is not None and int(self.n_explore) < 0:
+            bad("n_explore", f"must be >= 0 (or null: the actuators that move a point + {EXPLORE_MARGIN}), "
+                             f"got {self.n_explore}")
+        if self.n_reexplore is not None and int(self.n_reexplore) < 0:
+            bad("n_reexplore", f"must be >= 0 (or null: n_explore), got {self.n_reexplore}")
+        if self.combine not in ("mean", "per_actuator", "end_effector", "fused"):
+            bad("combine", f"must be 'mean', 'per_actuator', 'end_effector' or 'fused', got {self.combine!r}")
+        if self.discovery not in ("probe", "oracle"):
+            bad("discovery", f"must be 'probe' or 'oracle', got {self.discovery!r}")
+        if not self.probe > 0:
+            bad("probe", f"must be > 0, got {self.probe}")
+        if self.interpolation not in ("screw", "decoupled"):
+            bad("interpolation", f"must be 'screw' or 'decoupled', got {self.interpolation!r}")
+        if self.weights not in ("free", "least_norm"):
+            bad("weights", f"must be 'free' or 'least_norm', got {self.weights!r}")
+        if self.weights == "least_norm" and self.combine != "fused":
+            bad("weights", f"'least_norm' needs controller.combine='fused', got {self.combine!r}")
+        if not self.max_joint_step > 0:
+            bad("max_joint_step", f"must be > 0, got {self.max_joint_step}")
+        if not self.lift_ridge > 0:
+            bad("lift_ridge", f"must be > 0, got {self.lift_ridge}")
+        if not self.dither >= 0:
+            bad("dither", f"(exploitation dither amplitude) must be >= 0, got {self.dither}")
+        if self.surprise not in ("fixed", "median", "spec"):
+            bad("surprise", f"must be 'fixed', 'median' or 'spec', got {self.surprise!r}")
+        if int(self.surprise_window) < 4:
+            bad("surprise_window", f"must be >= 4, got {self.surprise_window}")
+        if not self.surprise_factor > 0:
+            bad("surprise_factor", f"must be > 0, got {self.surprise_factor}")
+        if self.robust not in ("none", "huber"):
+            bad("robust", f"must be 'none' or 'huber', got {self.robust!r}")
+        if self.robust == "huber" and self.weights != "least_norm":
+            bad("robust", "'huber' weighs the neighbours of the least-norm regression: it needs controller.weights='least_norm'")
+        if self.trust not in ("fixed", "adaptive"):
+            bad("trust", f"must be 'fixed' or 'adaptive', got {self.trust!r}")
+        if not 0 < self.trust_shrink <= 1:
+            bad("trust_shrink", f"must be in (0, 1], got {self.trust_shrink}")
+        if not self.trust_grow >= 1:
+            bad("trust_grow", f"must be >= 1, got {self.trust_grow}")
+        if not 0 < self.trust_min <= self.max_joint_step:
+            bad("trust_min", f"must be in (0, controller.max_joint_step = {self.max_joint_step}], got {self.trust_min}")
+        if not self.trust_margin >= 0:
+            bad("trust_margin", f"must be >= 0, got {self.trust_margin}")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ControllerState:
+    """Everything the controller knows, as arrays (one episode).
+
+    ``S (n, m)`` actuator assignment; ``memory``; ``phase`` (``PHASES``);
+    ``steps`` (commands sent, discovery excluded), ``explore_steps``,
+    ``discovery_steps``; ``explore_left``; ``probe_index`` (discovery
+    progress, ``2 j`` or ``2 j + 1``); the last command ``last_b (m,)``, the
+    poses before it ``last_pose (n, 8)``, whether one was sent
+    (``has_last``), whether it was an exploitation step and its predicted
+    displacements ``predicted (n, 8)``; ``success``, ``reason``; ``key``.
+    """
+
+    S: jax.Array
+    memory: Memory
+    phase: jax.Array
+    steps: jax.Array
+    explore_steps: jax.Array
+    discovery_steps: jax.Array
+    explore_left: jax.Array
+    probe_index: jax.Array
+    last_b: jax.Array
+    last_pose: jax.Array
+    has_last: jax.Array
+    last_exploit: jax.Array
+    last_phase: jax.Array
+    predicted: jax.Array
+    pred_gain: jax.Array
+    errs: jax.Array
+    errs_head: jax.Array
+    confirmation: Confirmation
+    radius: jax.Array
+    last_total: jax.Array
+    noise_floor: jax.Array
+    confirm_frames: jax.Array
+    success: jax.Array
+    reason: jax.Array
+    key: jax.Array
+
+
+#: ``n_explore=None`` explores this many steps more than there are actuators that move a point.
+EXPLORE_MARGIN = 3
+
+
+def exploration_steps(config: KMFConfig, S: jax.Array, unknown: bool = False) -> jax.Array:
+    """``()`` the exploration steps of a phase: ``config.n_explore``, or with ``None`` the number of
+    actuators that move some control point (the columns of ``S (n, m)`` with an entry) plus
+    ``EXPLORE_MARGIN``, so that the random commands span every joint that matters (nine joints: 12,
+    two enabled joints: 5). ``unknown`` (probe discovery, ``S`` not found yet): all ``m`` actuators."""
+    if config.n_explore is not None:
+        return jnp.asarray(int(config.n_explore))
+    active = S.shape[1] if unknown else jnp.sum(jnp.any(S > 0, axis=0))
+    return jnp.asarray(active + EXPLORE_MARGIN)
+
+
+def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32,
+         tracker_noise=(0.0, 0.0), settles=False) -> ControllerState:
+    """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``.
+
+    ``tracker_noise``: the tracker's specification ``[position std (m), rotation std (rad)]`` (may be
+    traced): the shared termination and the noise-aware mechanisms use it (``kmfjax.control.termination``).
+    """
+    n, m = int(n_points), int(n_actuators)
+    if config.discovery == "oracle":
+        if S is None:
+            raise ValueError("controller.discovery='oracle' needs the assignment matrix S (n, m) from the simulator")
+        S = jnp.asarray(S, dtype)
+        if S.shape != (n, m):
+            raise ValueError(f"S must have shape ({n}, {m}), got {S.shape}")
+    else:
+        S = jnp.zeros((n, m), dtype)
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    probe = config.discovery == "probe"
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
+    return ControllerState(
+        S=S,
+        memory=init_memory(config.capacity, n, m, dtype),
+        phase=i32(DISCOVERY if probe else EXPLORE),
+        steps=i32(0),
+        explore_steps=i32(0),
+        discovery_steps=i32(0),
+        explore_left=exploration_steps(config, S, probe).astype(jnp.int32),
+        probe_index=i32(0),
+        last_b=jnp.zeros((m,), dtype),
+        last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
+        has_last=jnp.asarray(False),
+        last_exploit=jnp.asarray(False),
+        last_phase=i32(EXPLORE),
+        predicted=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
+        pred_gain=jnp.ones((n,), dtype),
+        errs=jnp.full((config.surprise_window if config.surprise == "median" else 0,), jnp.nan, dtype),
+        errs_head=i32(0),
+        confirmation=confirmation,
+        radius=jnp.asarray(config.max_joint_step, dtype),
+        noise_floor=noise_floor,
+        confirm_frames=confirm_frames,
+        last_total=jnp.asarray(jnp.inf, dtype),
+        success=jnp.asarray(False),
+        reason=i32(REASON_NONE),
+        key=key,
+    )
+
+
+def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets: jax.Array, dither: jax.Array):
+    """Proposal of an exploitation step: ``(b (m,), predicted (n, 8), residual, gain (n,), idx (k,))``
+    (``idx``: the memory slots of the neighbours, of the last point where each point has its own).
+
+    ``gain = sqrt(1 + |w|^2)`` per point: how much the prediction amplifies noise in the remembered
+    displacements (independent noise of scale ``s`` in each gives a prediction error of about ``s |w|``,
+    and the observation adds ``s``).
+
+    ``dither (m,)`` is added to the command (fused: with its least-norm weights, so that the prediction is
+    that of the command sent)."""
+    n = obs.shape[0]
+    mem = state.memory
+    dist = dq_dist(obs, targets)
+    t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
+    # The intermediate target: along the screw (kmfjax's sclerp), or DQ Robotics' decoupled reading
+    # of the paper's ScLERP (rotation slerped, position on the straight line).
+    interpolate = sclerp_decoupled if config.interpolation == "decoupled" else sclerp
+    inter = interpolate(obs, targets, t)
+    desired = dq_rel(obs, inter)  # (n, 8)
+    reg = config.regression
+    S = state.S
+    if config.combine == "fused":
+        idx, mask = nearest_fused(mem, obs, config.k)
+        psi = jnp.swapaxes(mem.disp[idx], 0, 1)  # (n, k, 8)
+        A = mem.act[idx] * S[-1][None, :]  # (k, m), rows outside s_n zeroed
+        omega = None
+        if config.robust == "huber":
+            F = jnp.swapaxes(displacement_features(psi), 0, 1).reshape(psi.shape[1], -1)  # (k, 6 n)
+            omega = robust_weights(F, A, mask.astype(A.dtype), config.lift_ridge)
+        W = command_lift(A, mask, config.lift_ridge, omega) * S[-1][None, :]
+        if config.weights == "least_norm":
+            b, w, res = dqreg_command(desired, psi, A, reg, bound=state.radius, ridge=config.lift_ridge,
+                                      mask=mask, act_mask=S[-1], neighbour_weights=omega)
+        else:
+            w, res = dqreg_fused(desired, psi, reg, mask=mask)
+        w = w + W @ dither
+        b = A.T @ w
+        predicted = dqlc(psi, jnp.broadcast_to(w, (n, w.shape[0])))
+        gain = jnp.broadcast_to(jnp.sqrt(1.0 + jnp.sum(w * w)), (n,))
+        return b, predicted, res, gain, idx
+
+    def per_point(i):
+        idx, mask = nearest(mem, i, obs[i], config.k)
+        psi = mem.disp[idx, i]  # (k, 8)
+        w, res = dqreg(desired[i], psi, reg, mask=mask)
+        A = mem.act[idx] * S[i][None, :]
+        return A.T @ w, dqlc(psi, w), res, jnp.sqrt(1.0 + jnp.sum(w * w)), idx
+
+    bs, predicted, res, gain, idxs = jax.vmap(per_point)(jnp.arange(n))  # (n, m), (n, 8), (n,), (n,), (n, k)
+    idx = idxs[-1]
+    bs = bs + dither[None, :]
+    res = jnp.sum(res)
+    if config.combine == "end_effector":
+        b = bs[-1]
+    elif config.combine == "per_actuator":
+        b = jnp.sum(bs * S, axis=0) / jnp.maximum(jnp.sum(S, axis=0), 1.0)
+    else:  # "mean": Eq. 26, last row of H
+        eta = jnp.ones((n,), bs.dtype) if config.h_weights is None else jnp.asarray(config.h_weights, bs.dtype)
+        if eta.shape != (n,):
+            raise ValueError(f"controller.h_weights must have {n} entries (one per control point), got {eta.shape}")
+        b = jnp.sum(eta[:, None] * bs, axis=0) / jnp.sum(eta)
+    return b, predicted, res, gain, idx
+
+
+def _surprise_threshold(config: KMFConfig, state: ControllerState) -> jax.Array:
+    """Per-point threshold ``(n,)`` of the discrepancy test.
+
+    An observed displacement carries the noise of two tracked poses (scale ``sqrt(2) s``, ``s`` the
+    noise of one pose) and the prediction that of the ``k`` remembered ones, amplified by the
+    weights (``s |w|``), so pure noise gives errors of about ``s sqrt(2 + |w|^2)``, which is
+    ``pred_gain``-like. Rules (``surprise``):
+
+    - ``"fixed"``: ``discrepancy`` (the paper's fixed threshold);
+    - ``"spec"``: ``max(discrepancy, surprise_factor * s * sqrt(1 + gain^2))`` with ``s`` from the
+      tracker's specification (``noise_floor``); with an exact tracker, ``discrepancy``;
+    - ``"median"``: ``max(discrepancy, surprise_factor * r * gain)`` with ``r`` the median of the
+      recent normalised errors ``err / gain`` (``errs``, NaN where empty): an online robust
+      estimate; infinite until ``surprise_window // 4`` errors are known.
+    """
+    gain = state.pred_gain
+    fixed = jnp.full(gain.shape, config.discrepancy, gain.dtype)
+    if config.surprise == "fixed":
+        return fixed
+    if config.surprise == "spec":
+        return jnp.maximum(fixed, config.surprise_factor * state.noise_floor * jnp.sqrt(1.0 + gain * gain))
+    errs = state.errs
+    known = jnp.sum(jnp.isfinite(errs))
+    scale = jnp.nanmedian(jnp.where(jnp.isfinite(errs), errs, jnp.nan))
+    scaled = jnp.maximum(fixed, config.surprise_factor * jnp.where(known > 0, scale, 0.0) * gain)
+    return jnp.where(known >= max(config.surprise_window // 4, 1), scaled, jnp.inf)
+
+
+def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targets: jax.Array):
+    """One controller step. ``observation, targets: (n, 8)`` -> ``(state, b (m,), info)``.
+
+    A point missing from ``observation`` (a NaN row: the tracker lost it) makes the frame a
+    hold (``kmfjax.control.termination``): nothing is recorded, ``b = 0``, the step counts against the
+    budget and the last command stays pending. ``info`` holds ``phase`` (of the command returned;
+    ``HOLD`` on such a frame), ``dist (n,)`` (to the targets, before the command; the last complete
+    observation for a missing point), ``done``, and the diagnostics ``surprise (n,)`` (the
+    discrepancy of the last exploitation step, 0 when none was judged), ``threshold (n,)`` (its
+    threshold), ``residual`` (the regression's achieved distance of this exploitation step, else
+    0), ``step_size`` and ``memory`` (observations held). A finished state returns ``b = 0`` and
+    stays unchanged.
+    """
+    n, m = state.S.shape
+    dtype = state.S.dtype
+    lost = missing(observation.astype(dtype))
+    seen = ~jnp.any(lost)
+    obs = fill_missing(observation.astype(dtype), state.last_pose)
+    targets = targets.astype(dtype)
+    finished = state.phase == DONE
+
+    # 1. Record what the last command did.
+    disp = dq_rel(state.last_pose, obs)
+    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & ~finished & seen,
+                  stamp=state.steps, source=state.last_phase)
+
+    # Discovery bookkeeping: after a +probe on actuator j, see which points moved.
+    in_discovery = state.phase == DISCOVERY
+    j = state.probe_index // 2
+    after_forward = in_discovery & state.has_last & (state.probe_index % 2 == 1)
+    moved = (dq_dist(state.last_pose, obs) > config.probe_threshold).astype(dtype)  # (n,)
+    col = jax.nn.one_hot(j, m, dtype=dtype)
+    S = jnp.where(after_forward, jnp.maximum(state.S, moved[:, None] * col[None, :]), state.S)
+    discovery_over = in_discovery & (state.probe_index >= 2 * m)
+
+    # 2. Discrepancy after an exploitation step.
+    err = dq_dist(disp, state.predicted)
+    judged = state.last_exploit & state.has_last
+    threshold = _surprise_threshold(config, state)
+    surprised = judged & jnp.any(err > threshold)
+    n_re = exploration_steps(config, state.S) if config.n_reexplore is None else config.n_reexplore
+    explore_left = jnp.where(surprised, n_re, state.explore_left)
+    errs = state.errs
+    if errs.shape[0]:
+        errs = jnp.where(judged, errs.at[state.errs_head].set(jnp.max(err / state.pred_gain)), errs)
+    errs_head = jnp.where(judged, (state.errs_head + 1) % max(errs.shape[0], 1), state.errs_head)
+
+    # 3. Termination.
+    dist = dq_dist(obs, targets)
+    total = jnp.sum(dist)
+    # Trust region (least-norm weights): shrink the joint-step bound after an exploitation step that
+    # did not reduce the summed distance, grow it after one that did.
+    radius = state.radius
+    if config.trust == "adaptive":
+        # "Worse" beyond what tracker noise explains: trust_margin times the noise of the summed distance.
+        worse = total > state.last_total + config.trust_margin * jnp.sqrt(2.0 * n) * state.noise_floor
+        factor = jnp.where(worse, config.trust_shrink, config.trust_grow)
+        radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+                                                   state.confirm_frames, seen & ~in_discovery)
+    out_of_budget = state.steps >= config.budget
+    stop = ~in_discovery & (reached | out_of_budget)
+    # Holding while success is being confirmed, or on a frame with a point missing.
+    pause = ~seen | confirming
+
+    # 4-6. The next command.
+    key, k_explore, k_dither = jax.random.split(state.key, 3)
+    active = (jnp.sum(S, axis=0) > 0).astype(dtype)  # discovered actuators
+    b_explore = jax.random.uniform(k_explore, (m,), dtype, -config.tau, config.tau) * active
+    probing = in_discovery & ~discovery_over
+    sign = jnp.where(state.probe_index % 2 == 0, 1.0, -1.0).astype(dtype)
+    b_probe = sign * config.probe * col
+    st = dataclasses.replace(state, memory=memory, S=S, radius=radius)
+    dither = jax.random.uniform(k_dither, (m,), dtype, -config.dither, config.dither) * active
+    b_exploit, predicted, residual, gain, nb = _exploit(config, st, obs, targets, dither)
+    explore_now = ~probing & (explore_left > 0)
+    exploit_now = ~probing & ~explore_now
+    b = jnp.where(probing, b_probe, jnp.where(explore_now, b_explore, b_exploit))
+    numerical = seen & ~jnp.all(jnp.isfinite(b))
+    stop = stop | numerical
+    b = jnp.where(stop, jnp.zeros_like(b), b)
+
+    phase = jnp.where(probing, DISCOVERY, jnp.where(explore_now, EXPLORE, EXPLOIT))
+    phase = jnp.where(stop, DONE, phase).astype(jnp.int32)
+    sent = ~stop
+    reason = jnp.where(
+        stop & ~reached | numerical,
+        jnp.where(numerical, REASON_NUMERICAL, REASON_BUDGET),
+        REASON_NONE,
+    ).astype(jnp.int32)
+    new = ControllerState(
+        S=S,
+        memory=memory,
+        phase=phase,
+        steps=state.steps + (sent & ~probing).astype(jnp.int32),
+        explore_steps=state.explore_steps + (sent & explore_now).astype(jnp.int32),
+        discovery_steps=state.discovery_steps + (sent & probing).astype(jnp.int32),
+        explore_left=jnp.where(sent & explore_now, explore_left - 1, explore_left).astype(jnp.int32),
+        probe_index=state.probe_index + probing.astype(jnp.int32),
+        last_b=b,
+        last_pose=obs,
+        has_last=sent,
+        last_exploit=sent & exploit_now,
+        last_phase=phase,
+        predicted=predicted,
+        pred_gain=gain.astype(dtype),
+        errs=errs,
+        errs_head=errs_head.astype(jnp.int32),
+        confirmation=confirmation,
+        radius=radius.astype(dtype),
+        last_total=jnp.where(sent & exploit_now, total, jnp.inf).astype(dtype),
+        noise_floor=state.noise_floor,
+        confirm_frames=state.confirm_frames,
+        success=reached & ~numerical & ~in_discovery,
+        reason=reason,
+        key=key,
+    )
+    # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
+    # (discovery steps apart), keep the last command pending; out of budget, stop there.
+    hold_stop = out_of_budget & ~in_discovery
+    held = dataclasses.replace(
+        state,
+        confirmation=confirmation,
+        phase=jnp.where(hold_stop, DONE, state.phase).astype(jnp.int32),
+        steps=state.steps + (~hold_stop & ~in_discovery).astype(jnp.int32),
+        discovery_steps=state.discovery_steps + in_discovery.astype(jnp.int32),
+        reason=jnp.where(hold_stop, REASON_BUDGET, state.reason).astype(jnp.int32),
+        key=key,
+    )
+    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
+    b = jnp.where(pause, jnp.zeros_like(b), b)
+    # A finished episode never changes.
+    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+    b = jnp.where(finished, jnp.zeros_like(b), b)
+    zeros = jnp.zeros((n,), dtype)
+    live = ~pause & ~finished
+    info = {"phase": jnp.where(pause & ~finished & ~hold_stop, HOLD, new.phase).astype(jnp.int32), "dist": dist,
+            "done": new.phase == DONE,
+            "surprise": jnp.where(judged & live, err, zeros),
+            "threshold": jnp.where(judged & live, jnp.minimum(threshold, 1e3), zeros),
+            "residual": jnp.where(live & exploit_now & ~stop, residual, 0.0).astype(dtype),
+            "step_size": jnp.asarray(config.step_size, dtype),
+            "radius": new.radius,
+            "memory": jnp.sum(new.memory.valid.astype(jnp.int32)),
+            # Where this exploitation step's neighbours came from: steps since they were recorded
+            # (-1 where not an exploitation step or a slot is empty) and the kind of command.
+            "neighbour_age": jnp.where(live & exploit_now & ~stop & memory.valid[nb], state.steps - memory.stamp[nb], -1),
+            "neighbour_source": jnp.where(live & exploit_now & ~stop & memory.valid[nb], memory.source[nb], -1)}
+    return new, b, info
+
+
+def controller(config: KMFConfig) -> Controller:
+    """The KMF controller as a ``kmfjax.control.registry.Controller`` (registered as ``"kmf"``).
+
+    It sees the poses only (``needs_model`` is false); with ``discovery="probe"`` it takes ``2 m``
+    discovery steps beyond the budget and ignores ``S``; at a mid-episode change with a reset it empties
+    its memory; it reports ``memory_size``, the observations in its memory at the end.
+    """
+    oracle = config.discovery == "oracle"
+
+    def init_fn(key, n, m, S, tracker_noise, settles):
+        return init(config, key, n, m, S if oracle else None, dtype=S.dtype, tracker_noise=tracker_noise,
+                    settles=settles)
+
+    def step_fn(state, observation, targets, aux):
+        return step(config, state, observation, targets)
+
+    def on_change(state, reset):
+        n, m = state.S.shape
+        fresh = init_memory(config.capacity, n, m, state.memory.disp.dtype)
+        return dataclasses.replace(state, memory=jax.tree_util.tree_map(lambda a, b: jnp.where(reset, b, a),
+                                                                         state.memory, fresh))
+
+    def report(state):
+        return {"memory_size": jnp.sum(state.memory.valid.astype(jnp.int32))}
+
+    return Controller(init=init_fn, step=step_fn, extra_steps=(lambda m: 0 if oracle else 2 * int(m)),
+                      needs_S=oracle, needs_model=False, on_change=on_change, report=report)
+
+
+register("kmf", KMFConfig, controller, groups=("regression",))

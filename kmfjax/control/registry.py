@@ -1,0 +1,190 @@
+"""The controller interface and the controllers by name.
+
+Every controller the engine runs is one ``Controller``: pure functions over
+its own state, in the manner of optax's ``GradientTransformation``. The
+engine (``kmfjax.engine.rollout``) knows only this interface; it imports no
+controller and branches on none. A controller is registered by name with
+its settings' dataclass (``register``), the way mujoco_playground registers
+environments; the built-in ones (``kmf``, ``broyden``, ``dls``) register
+themselves in ``kmfjax.control.kmf`` and ``kmfjax.control.baselines``, which are
+imported on the first lookup.
+
+**The interface** (one episode; the engine ``vmap``s it):
+
+- ``init(key, n, m, S, tracker_noise, settles) -> state``: ``n`` control
+  points, ``m`` actuators, ``S (n, m)`` the oracle assignment (zeros when
+  ``needs_S`` is false; its dtype is the controller's arithmetic),
+  ``tracker_noise (2,)`` the tracker's noise specification (position m,
+  rotation rad) and ``settles`` whether the servos take time to settle (the
+  shared termination uses both, ``kmfjax.control.termination``).
+- ``step(state, observation, targets, aux) -> (state, b, info)``:
+  ``observation (n, 8)`` the tracked poses as DQs (a missing point is NaN),
+  ``targets (n, 8)``, ``b (m,)`` the joint increment to send; ``info`` a dict
+  of per-step arrays for traces (``phase`` and ``dist (n,)`` at least).
+  ``aux`` is ``None`` unless ``needs_model``; then it is an ``Aux`` with the
+  joint positions and the plant the controller believes in (the model-based
+  oracle reads them; a model-free controller structurally cannot).
+- ``extra_steps(m) -> int``: scan steps the controller may take beyond the
+  budget (discovery or probes that do not count against it).
+- ``on_change(state, reset) -> state`` or ``None``: what it does at a
+  mid-episode change of the robot (``scenario.change_step``) when the run
+  asks for a reset (``reset``: a boolean array; KMF empties its memory).
+- ``report(state) -> dict`` or ``None``: extra per-episode results (KMF:
+  ``memory_size``).
+
+**The state** is any pytree with these array fields, which the engine
+reads: ``phase`` (``kmfjax.control.episode.PHASES``; ``DONE`` ends the episode),
+``success``, ``reason`` (``kmfjax.control.episode.REASONS``), ``steps``,
+``explore_steps``, ``discovery_steps`` and ``S (n, m)``. Once ``phase`` is
+``DONE`` the engine stops the plant (or lets the servos settle) and ignores
+later commands.
+
+**A controller of one's own**::
+
+    @dataclasses.dataclass(frozen=True)
+    class GainConfig:            # hashable: the compiled episode is cached on it
+        sigma: float = 0.03      # sigma, budget and confirm are shared settings (top-level keys)
+        budget: int = 150
+        confirm: int = 3
+        gain: float = 0.5
+
+    def make(config: GainConfig) -> kmfjax.control.registry.Controller: ...
+
+    kmfjax.control.registry.register("gain", GainConfig, make)
+
+From the command line, a controller YAML names the module that registers it
+(``module``), which the plan imports: ``{name: gain, module: mypkg.gain,
+gain: 0.7}`` (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, Callable, NamedTuple, Protocol
+
+__all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of", "SHARED"]
+
+#: Settings every controller takes from the run's top-level keys, not from ``controller.*``.
+SHARED = ("sigma", "budget", "confirm")
+
+#: Modules that register the built-in controllers (imported on the first lookup).
+_BUILTIN_MODULES = ("kmfjax.control.kmf", "kmfjax.control.baselines")
+
+
+class ControllerConfig(Protocol):
+    """What every registered controller's config has (a frozen dataclass: hashable, a static argument)."""
+
+    sigma: float
+    budget: int
+    confirm: int
+
+
+class Aux(NamedTuple):
+    """What a model-based controller is given beside the poses: ``joints (m,)``, the ``model`` it believes in
+    (a ``kmfjax.sim.plant.Plant``) and ``jacobian(q) -> (6 n, m)``, that model's task Jacobian at joints
+    ``q (m,)`` (rows per point: position, then world-frame angular velocity; zero columns for joints that
+    are not enabled)."""
+
+    joints: Any
+    model: Any
+    jacobian: Callable[[Any], Any]
+
+
+def _no_extra_steps(m: int) -> int:
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """One controller's pure functions (see the module docstring for each signature)."""
+
+    init: Callable[..., Any]
+    step: Callable[..., tuple]
+    extra_steps: Callable[[int], int] = _no_extra_steps
+    needs_S: bool = True
+    needs_model: bool = False
+    on_change: Callable[[Any, Any], Any] | None = None
+    report: Callable[[Any], dict] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSpec:
+    """A registered controller: ``name``, its settings' dataclass ``config`` and ``make(config) -> Controller``.
+
+    ``groups``: fields of ``config`` that are built from top-level config groups of the same name
+    (KMF's ``regression``), each a dataclass made from that group's keys.
+    """
+
+    name: str
+    config: type
+    make: Callable[[Any], Controller]
+    groups: tuple[str, ...] = ()
+
+    def settings(self) -> tuple[str, ...]:
+        """The keys of ``controller.*`` this controller has (its config's fields less the shared and group ones)."""
+        return tuple(f.name for f in dataclasses.fields(self.config) if f.name not in SHARED + self.groups)
+
+
+_REGISTRY: dict[str, ControllerSpec] = {}
+_loaded = False
+
+
+def register(name: str, config: type, make: Callable[[Any], Controller], groups=()) -> ControllerSpec:
+    """Register ``make`` under ``name`` for configs of the frozen dataclass ``config``.
+
+    Registering a name again with the same config class replaces it (a reloaded module); a name or a config
+    class already registered for another controller is an error.
+    """
+    if not dataclasses.is_dataclass(config) or not config.__dataclass_params__.frozen:
+        raise TypeError(f"controller {name!r}: config must be a frozen dataclass (it is a static, hashable "
+                        f"argument of the compiled episode), got {config!r}")
+    missing = [k for k in SHARED if k not in {f.name for f in dataclasses.fields(config)}]
+    if missing:
+        raise TypeError(f"controller {name!r}: config {config.__name__} needs the shared fields {missing}")
+    old = _REGISTRY.get(name)
+    if old is not None and old.config.__qualname__ != config.__qualname__:
+        raise ValueError(f"controller {name!r} is already registered (config {old.config.__name__})")
+    for other in _REGISTRY.values():
+        if other.config is config and other.name != name:
+            raise ValueError(f"config {config.__name__} is already registered as controller {other.name!r}")
+    spec = ControllerSpec(str(name), config, make, tuple(groups))
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def _load_builtins() -> None:
+    global _loaded
+    if not _loaded:
+        _loaded = True
+        for module in _BUILTIN_MODULES:
+            importlib.import_module(module)
+
+
+def names() -> list[str]:
+    """The registered controllers' names."""
+    _load_builtins()
+    return sorted(_REGISTRY)
+
+
+def get(name: str) -> ControllerSpec:
+    """The controller registered as ``name``; ``KeyError`` naming the registered ones."""
+    _load_builtins()
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown controller {name!r}; registered: {sorted(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+def spec_of(config) -> ControllerSpec:
+    """The registered controller whose config class ``config`` is an instance of."""
+    _load_builtins()
+    for spec in _REGISTRY.values():
+        if type(config) is spec.config:
+            return spec
+    raise TypeError(f"no controller is registered for config {type(config).__name__} "
+                    f"(kmfjax.control.registry.register); registered: {sorted(_REGISTRY)}")
+
+
+def build(config) -> Controller:
+    """The ``Controller`` for ``config`` (an instance of a registered config class)."""
+    return spec_of(config).make(config)

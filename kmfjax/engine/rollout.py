@@ -1,0 +1,439 @@
+"""The batched episode engine: ``lax.scan`` over steps, ``vmap`` over episodes.
+
+``run_episodes`` runs one controller configuration on a batch of tasks:
+
+- each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
+  actuate]`` for a fixed number of iterations (``budget`` + discovery steps
+  + 1, so the last command's result is still judged); a finished episode is
+  frozen (its plant state is not advanced and its controller state no longer
+  changes);
+- episodes are ``vmap``-ed and the whole chunk is ``jit``-compiled once per
+  (configuration, plant, chunk size): large batches run in chunks of
+  ``chunk_size`` (the last one padded), so memory stays bounded and nothing
+  recompiles between chunks; with ``EngineConfig.devices`` each chunk is
+  split over several local devices;
+- episode ``i`` uses the key ``fold_in(key, i)``, so its result does not
+  depend on the batch or chunk it runs in.
+
+The controller sees only ``plant.observe`` (poses); joint positions are read
+by the engine for traces only.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kmfjax.engine import program_store
+from kmfjax.dq import dq_dist
+from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
+from kmfjax.sim.plant import Plant, actuate, jacobian, joint_positions, observe, reset
+from kmfjax.control.registry import Aux, build, spec_of
+from kmfjax.engine.traced import numbers, structure, with_numbers
+from kmfjax.sim.targets import Task
+from kmfjax.sim.tracker import check_tracker, dropouts, noisy
+
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants",
+           "check_targets"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineConfig:
+    """How episodes are run.
+
+    ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
+    arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
+    the Gaussian tracker noise added to every observed control-point position
+    (per axis) and orientation (a random rotation vector per point);
+    ``dropout_rate`` and ``dropout_burst``: marker dropouts, the fraction of
+    frames a point is missing and the longest run of missing frames
+    (``kmfjax.sim.tracker``); all drawn from the episode's own key and passed as
+    data (a sweep over them compiles once). ``change_step > 0``: at that step the robot
+    becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
+    that the controller is not told about; ``reset_memory`` empties the KMF
+    controller's memory at the change (default: it keeps it). ``devices``:
+    spread every chunk's episodes over this many local devices (0: all of
+    them), each running the single-device program on its equal share at
+    once; the chunk is rounded up to a multiple of the device count.
+    Per-episode results do not depend on the device count, the chunk size
+    or the batch (episode keys come from the episode index; tested bit for
+    bit on a forced 4-device CPU). ``dtype``: the
+    controller's arithmetic (``"float64"`` needs JAX's x64 mode, which
+    ``experiment.run`` switches on for it; make the plant inside it too, so
+    that MJX computes in float64 as well). ``traced_numbers``: the controller's float settings
+    are data (``kmfjax.engine.traced``: one program per structure, a sweep over them compiles once);
+    ``False`` compiles them in as constants, one program per value (the earlier behaviour, kept
+    to measure against: ``experiments/bench.py --startup``).
+    """
+
+    chunk_size: int = 256
+    trace: bool = False
+    noise_pos: float = 0.0
+    noise_rot: float = 0.0
+    dropout_rate: float = 0.0
+    dropout_burst: int = 1
+    change_step: int = 0
+    reset_memory: bool = False
+    devices: int = 1
+    dtype: str = "float32"
+    traced_numbers: bool = True
+
+    def __post_init__(self):
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"engine.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        if int(self.chunk_size) < 1:
+            raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
+        if int(self.devices) < 0:
+            raise ValueError(f"engine.devices must be >= 0 (0: every local device), got {self.devices}")
+        if int(self.change_step) < 0:
+            raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
+        check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
+
+
+def oracle_assignment(robot, plant: Plant) -> np.ndarray:
+    """``S (n, m)`` read from the simulator: point ``i`` is moved by enabled joint ``j``.
+
+    This is what the paper did in simulation instead of the discovery phase.
+    """
+    S = robot.assignment()
+    return S * np.asarray(plant.enabled)[None, :]
+
+
+def _model_jacobian(model: Plant, q):
+    """The model's task Jacobian ``(6 n, m)`` at ``q``, zero for the joints it does not enable (``Aux.jacobian``)."""
+    return jacobian(model, q) * model.enabled.astype(q.dtype)[None, :]
+
+
+def n_iterations(config, m: int) -> int:
+    """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
+    discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
+    return int(config.budget) + int(build(config).extra_steps(m)) + 1
+
+
+def episode_fn(config, trace: bool, change: bool = False):
+    """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
+
+    ``config``: a registered controller's settings (``kmfjax.control.registry``); the engine uses only its
+    ``Controller`` interface. ``model`` is the plant a model-based controller (DLS) believes in; the
+    others are not given it. ``extra``: ``noise (2,)`` and ``dropout (2,)`` (the tracker, see
+    ``kmfjax.sim.tracker``) and, with ``change``, ``after`` (the plant from step
+    ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: the controller's
+    ``on_change`` resets at the change; KMF empties its memory). A controller's ``report`` adds its own
+    results (KMF: ``memory_size``, the observations in its memory at the end). Success needs the controller to
+    stop on "reached" *and* the true distances (without tracker noise) to be
+    within ``sigma``. A non-finite true pose (the plant failed) ends the episode as
+    ``numerical`` (a missing tracker frame does not).
+
+    ``config`` may be a ``kmfjax.engine.traced.structure``: its float settings then come from
+    ``extra["numbers"]`` (path -> array), so one compiled program serves every value of them.
+    """
+    static = config
+
+    def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
+        config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
+        ctrl = build(config)
+        n, m = plant.n_points, plant.n_joints
+        ps = reset(plant, task.start_q)
+        nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
+        dkey = jax.random.fold_in(key, 0xD0)  # dropouts
+        cs = ctrl.init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
+
+        def plant_at(i):
+            if not change:
+                return plant
+            later = i >= extra["change_step"]
+            # Leaf by leaf: the static metadata (collision-only bounds) stays that of ``plant``.
+            leaves, treedef = jax.tree_util.tree_flatten(plant)
+            after = jax.tree_util.tree_leaves(extra["after"])
+            return jax.tree_util.tree_unflatten(treedef, [jnp.where(later, b, a) for a, b in zip(leaves, after)])
+
+        # Servos keep tracking the last command after a controller stops: a dynamic plant runs on
+        # (holding) until the end of the scan and for SETTLE_STEPS more, and success is judged on
+        # the settled pose. A kinematic plant is at rest the moment it is commanded.
+        settling = plant.mode == "dynamic"
+
+        def body(carry, i):
+            ps, cs, left, fault, at_stop = carry
+            pl = plant_at(i)
+            if change and ctrl.on_change is not None:
+                cs = ctrl.on_change(cs, extra["reset_memory"] & (i == extra["change_step"]))
+            true_obs = observe(pl, ps)
+            fault = fault | ~jnp.all(jnp.isfinite(true_obs))
+            obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
+            lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
+            obs = jnp.where(lost[:, None], jnp.nan, obs)
+            aux = Aux(joint_positions(pl, ps), model, functools.partial(_model_jacobian, model)) if ctrl.needs_model else None
+            cs_new, b, info = ctrl.step(cs, obs, task.targets, aux)
+            # A plant that failed: the episode stops where it is (reported as numerical).
+            cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
+            b = jnp.where(fault, jnp.zeros_like(b), b)
+            true_dist = dq_dist(true_obs.astype(task.targets.dtype), task.targets)
+            at_stop = jnp.where((cs_new.phase == DONE) & (cs.phase != DONE), true_dist, at_stop)
+            moving = ((cs_new.phase != DONE) | settling) & ~fault
+            ps_next = actuate(pl, ps, b)
+            ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
+            out = {}
+            if trace:
+                out = {**{k: v for k, v in info.items() if k != "done"},
+                       "phase": jnp.where(fault, DONE, info["phase"]).astype(jnp.int32),
+                       "q": joint_positions(pl, ps), "b": b, "lost": lost, "obs": obs,
+                       "true_dist": true_dist}
+            return (ps, cs_new, left, fault, at_stop), out
+
+        T = n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
+        left0 = jnp.zeros((n,), jnp.int32)
+        at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
+        (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
+                                                       jnp.arange(T))
+        # The true distances of every point to its target (no tracker noise), on the robot
+        # as it is at the end.
+        final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
+        truly = jnp.all(final < config.sigma)
+        reason = jnp.where(cs.phase == DONE, cs.reason, REASON_BUDGET)
+        # Stopped on "reached": wrong already at the stop (the tracker misled it), or only after the
+        # servos settled.
+        truly_at_stop = jnp.all(at_stop < config.sigma)
+        reason = jnp.where(cs.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
+                           reason)
+        reason = jnp.where(fault, REASON_NUMERICAL, reason)
+        res = {
+            "success": cs.success & truly & ~fault,
+            "steps": cs.steps,
+            "explore_steps": cs.explore_steps,
+            "discovery_steps": cs.discovery_steps,
+            "reason": reason,
+            "final_dist": final,
+            "final_q": joint_positions(plant, ps),
+            "S": cs.S,
+        }
+        if ctrl.report is not None:
+            res.update(ctrl.report(cs))
+        if trace:
+            res["trace"] = tr
+        return res
+
+    return run
+
+
+#: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
+#: success is judged on has settled: every scenario's servos stay within 5% of a step command after
+#: at most 23 controller steps (``experiments/bench_plant.py --scenarios``: friction 23, soft_servo 15).
+SETTLE_STEPS = 25
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
+    ep = episode_fn(config, trace, change)
+    pa = 0 if plant_batched else None
+    extra_axes = {"noise": None, "dropout": None, "numbers": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
+    return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
+
+
+def episode_devices(devices: int) -> list:
+    """The local devices a chunk's episodes are spread over: the first ``devices`` (0: all)."""
+    local = jax.local_devices()
+    D = len(local) if int(devices) == 0 else int(devices)
+    if D > len(local):
+        raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
+    return local[:D]
+
+
+def stack_plants(plants) -> Plant:
+    """One ``Plant`` whose arrays carry a leading episode axis: per-episode robot variants.
+
+    The plants must share structure (same robot topology, sites and mode),
+    e.g. the same DH table with different link lengths.
+    """
+    plants = list(plants)
+    if not plants:
+        raise ValueError("stack_plants needs at least one plant")
+    leaves0, treedef = jax.tree_util.tree_flatten(plants[0])
+    stacked = []
+    all_leaves = [jax.tree_util.tree_leaves(p) for p in plants]
+    if any(len(lv) != len(leaves0) for lv in all_leaves):
+        raise ValueError("stack_plants needs plants of the same structure (robot topology, sites, mode)")
+    for i, x0 in enumerate(leaves0):
+        xs = [lv[i] for lv in all_leaves]
+        if any(np.shape(x) != np.shape(x0) for x in xs):
+            raise ValueError("stack_plants needs plants of the same structure: array shapes differ")
+        stacked.append(jnp.stack(xs))
+    # MJX keeps a few collision-only bounds as static NumPy metadata (e.g. height-field
+    # radii); those are taken from the first plant.
+    return jax.tree_util.tree_unflatten(treedef, stacked)
+
+
+def check_targets(targets, atol: float = 1e-3) -> None:
+    """Raise ``ValueError`` unless every target ``(B, n, 8)`` is a finite unit DQ.
+
+    Unit: ``|real| = 1`` and ``real . dual = 0`` within ``atol``. The message
+    names the first bad episode and point.
+    """
+    t = np.asarray(targets, dtype=np.float64)
+    real, dual = t[..., :4], t[..., 4:]
+    finite = np.all(np.isfinite(t), axis=-1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        norm_err = np.abs(np.linalg.norm(real, axis=-1) - 1.0)
+        orth_err = np.abs(np.sum(real * dual, axis=-1))
+    bad = ~finite | ~(norm_err <= atol) | ~(orth_err <= atol)
+    if np.any(bad):
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        what = ("is not finite" if not finite[i, j] else
+                f"is not a unit dual quaternion (|real| - 1 = {norm_err[i, j]:.2e}, real . dual = {orth_err[i, j]:.2e}, "
+                f"allowed {atol:g})")
+        raise ValueError(f"tasks.targets: the target of episode {i}, control point {j} {what}: {t[i, j].tolist()} "
+                         f"({int(bad.sum())} bad target(s) in all)")
+
+
+def run_episodes(
+    plant: Plant,
+    tasks: Task,
+    config,
+    key: jax.Array,
+    S=None,
+    engine: EngineConfig = EngineConfig(),
+    first_index: int = 0,
+    progress=None,
+    plant_batched: bool = False,
+    model: Plant | None = None,
+    plant_after: Plant | None = None,
+) -> dict[str, np.ndarray]:
+    """Run ``len(tasks)`` episodes; returns NumPy arrays with a leading episode axis.
+
+    Args:
+      plant: the plant (shared by all episodes).
+      tasks: a batch of tasks, arrays ``(B, ...)``.
+      config: the controller settings (an instance of a registered controller's config class,
+        ``kmfjax.control.registry``).
+      key: the run's key; episode ``i`` uses ``fold_in(key, first_index + i)``.
+      S: ``(n, m)`` oracle assignment (``discovery="oracle"``).
+      engine: chunk size and tracing.
+      progress: optional callable ``(episodes_done, total)`` after each chunk.
+      plant_batched: ``plant`` carries one robot variant per episode
+        (``stack_plants``); its arrays have the leading axis ``B``.
+      model: the plant a model-based controller (``Controller.needs_model``, e.g. DLS) uses for its
+        Jacobian (default: the true ``plant``); give the nominal robot's
+        plant to study a mis-specified model. Ignored by the others.
+      plant_after: with ``engine.change_step > 0``, the robot from that step
+        on (same structure as ``plant``, e.g. a longer link).
+
+    Returns:
+      ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
+      ``reason (B,)`` (index into ``episode.REASONS``), ``final_dist (B, n)``,
+      ``final_q (B, m)`` (joint positions at the end, for plots only),
+      ``S (B, n, m)``, ``wall_s (B,)`` (the chunk's wall time shared out), and
+      with tracing ``trace`` arrays ``(B, T, ...)``.
+    """
+    B = int(tasks.start_q.shape[0])
+    if B < 1:
+        raise ValueError("run_episodes needs at least one task")
+    n, m = plant.n_points, plant.n_joints
+    if tasks.targets.shape[1:] != (n, 8) or tasks.start_q.shape[1:] != (m,):
+        raise ValueError(
+            f"tasks must have targets (B, {n}, 8) and start_q (B, {m}) for this plant, "
+            f"got {tasks.targets.shape} and {tasks.start_q.shape}"
+        )
+    check_targets(tasks.targets)
+    dtype = jnp.dtype(engine.dtype)
+    if dtype == jnp.float64 and not jax.config.jax_enable_x64:
+        raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
+                         "(experiment runs do this) and make the plant there too")
+    tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype))
+    ctrl = build(config)
+    if ctrl.needs_S:
+        if S is None:
+            raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
+        S = jnp.asarray(S, dtype)
+    else:
+        S = jnp.zeros((n, m), dtype)
+    devices = episode_devices(engine.devices)
+    D = len(devices)
+    chunk = min(int(engine.chunk_size), B)
+    chunk = -(-chunk // D) * D  # a multiple of the device count
+    # At least 2 episodes per device: XLA compiles a batch of one differently (the batch axis is
+    # squeezed away) and its episodes would differ from the same episodes in any larger batch
+    # in the last bits, which the closed loop amplifies. A lone episode runs beside a copy.
+    chunk = max(chunk, 2 * D)
+    if plant_batched:
+        sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
+        if sizes != {B}:
+            raise ValueError(f"a batched plant must have one variant per task ({B}), got leading sizes {sorted(sizes)}")
+    if ctrl.needs_model and model is None:
+        if plant_batched:
+            raise ValueError(f"controller {spec_of(config).name!r} with per-episode robot variants needs model= "
+                             "(the plant it believes in)")
+        model = plant
+    if not ctrl.needs_model:
+        model = None
+    change = int(engine.change_step) > 0
+    if change != (plant_after is not None):
+        raise ValueError("engine.change_step > 0 and plant_after go together (the robot after the change)")
+    if change:
+        shapes = lambda p: [np.shape(x) for x in jax.tree_util.tree_leaves(p)]  # noqa: E731
+        if shapes(plant_after) != shapes(plant):
+            raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
+    # One program per structure: the float settings are data (kmfjax.engine.traced), so a sweep over them
+    # compiles once.
+    static = structure(config) if engine.traced_numbers else config
+    fn = _compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
+    values = {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
+    extra = {"numbers": values,
+             "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
+             "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype)}
+    outs = []
+    done = 0
+    per = chunk // D
+    for start in range(0, B, chunk):
+        stop = min(start + chunk, B)
+        idx = np.arange(start, start + chunk)
+        idx_clamped = np.minimum(idx, B - 1)  # pad the last chunk by repeating its last task
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(first_index + idx))
+        t0 = time.perf_counter()
+
+        # Several devices: each runs the single-device program on its slice of the chunk, so
+        # per-episode results are the same as on one device (a shard_map or GSPMD program
+        # rounds differently). Dispatch is asynchronous, so the devices run at once; the
+        # first chunk compiles the program for every device, in threads, at once. Slices go
+        # through host memory: inputs that are all uncommitted arrays give one compiled
+        # function whether the tasks came from a jit (committed) or not.
+        def dispatch(d):
+            dev, part = devices[d], idx_clamped[d * per:(d + 1) * per]
+
+            def put(tree):
+                return tree if D == 1 else jax.device_put(tree, dev)
+
+            def take(tree):
+                return put(jax.tree_util.tree_map(lambda x: np.asarray(x)[part], tree))
+
+            ex = dict(extra)
+            if change:
+                ex["after"] = take(plant_after) if plant_batched else plant_after
+                ex["change_step"] = jnp.int32(engine.change_step)
+                ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
+            pl = take(plant) if plant_batched else put(plant)
+            args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
+            if D == 1:  # a stored program, when there is one, neither traces nor compiles
+                return program_store.call("episodes", (static, bool(engine.trace), bool(plant_batched), change),
+                                          fn, args)
+            return fn(*args)
+
+        if D == 1:
+            pending = [dispatch(0)]
+        else:
+            with concurrent.futures.ThreadPoolExecutor(D) as pool:
+                pending = list(pool.map(dispatch, range(D)))
+        res = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *[jax.device_get(r) for r in pending])
+        wall = time.perf_counter() - t0
+        keep = stop - start
+        res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
+        res["wall_s"] = np.full(keep, wall / chunk)
+        outs.append(res)
+        done += keep
+        if progress is not None:
+            progress(done, B)
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *outs)

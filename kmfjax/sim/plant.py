@@ -1,0 +1,306 @@
+"""The simulated robot on MJX: the only place that knows joint angles.
+
+The controller talks to the plant through two functions:
+
+- ``observe(plant, state) -> (n_points, 8)``: the control points' world poses
+  as DQs (the "tracker");
+- ``actuate(plant, state, b) -> state``: send an increment ``b (m,)``.
+
+Modes (``PlantConfig.mode``):
+
+- ``"kinematic"`` (the paper's setting: joint-position commands in the
+  Robotics Toolbox): joint positions = commanded positions clipped to the
+  joint ranges; ``mjx.kinematics`` gives the site poses.
+- ``"dynamic"``: MJX position servos track the commanded positions for
+  ``substeps`` physics steps (a ``lax.fori_loop`` over ``mjx.step``); gravity,
+  damping, friction loss, armature and the servo gain are configurable.
+- ``"pulse"``: the paper's Eq. 18 in torque mode: ``b`` is a torque
+  magnitude, applied as ``+b`` for the first half of the substeps and ``-b``
+  for the second half (then 0). Needs a robot with ``actuator="motor"``.
+
+"n DOF enabled" means the last ``n`` actuated joints move; the increments of
+the others are dropped (docs/design.md section 4).
+
+``Plant`` and ``PlantState`` are pytrees: ``jax.vmap`` over a batch of states
+runs a batch of episodes, and the MJX model itself can be batched (per-episode
+robot variants) by vmapping over ``Plant`` too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from kmfjax.sim._mjx import mjx
+from kmfjax.dq import dq_from_mujoco
+from kmfjax.sim.robots import Robot
+
+__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "observe", "actuate", "joint_positions", "jacobian",
+           "poses_at"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantConfig:
+    """Plant settings. ``None`` keeps the robot's own MJCF value.
+
+    Attributes:
+      mode: ``"kinematic"``, ``"dynamic"`` or ``"pulse"`` (see module doc).
+      substeps: physics steps per controller step (dynamic and pulse modes).
+        Default 4: with the DH robots' servo defaults (``kp = 1e5``, joint
+        damping 200, timestep 0.002 s, Euler) a 0.1 rad step on all nine
+        joints of ``continuum9`` stays within 1e-3 rad after 4 substeps, from
+        q = 0 and from a random pose (``experiments/bench_plant.py``).
+      n_enabled: the last ``n_enabled`` joints move (``None``: all).
+      gravity: turn gravity on (-9.81 m/s^2 along z) or off.
+      kp: position-servo gain; damping, frictionloss, armature: per joint.
+      timestep: physics timestep in seconds.
+      joint_limit: if set, commands are clipped to ``+-joint_limit`` rad on
+        every joint (within the robot's own ranges): realistic joint limits.
+    """
+
+    mode: Literal["kinematic", "dynamic", "pulse"] = "kinematic"
+    substeps: int = 4
+    n_enabled: int | None = None
+    gravity: bool | None = None
+    kp: float | None = None
+    damping: float | None = None
+    frictionloss: float | None = None
+    armature: float | None = None
+    timestep: float | None = None
+    joint_limit: float | None = None
+
+    def __post_init__(self):
+        if self.mode not in ("kinematic", "dynamic", "pulse"):
+            raise ValueError(f"plant.mode must be 'kinematic', 'dynamic' or 'pulse', got {self.mode!r}")
+        if int(self.substeps) < 1:
+            raise ValueError(f"plant.substeps must be >= 1, got {self.substeps}")
+        for key in ("kp", "damping", "frictionloss", "armature"):
+            v = getattr(self, key)
+            if v is not None and v < 0:
+                raise ValueError(f"plant.{key} must be >= 0, got {v}")
+        if self.joint_limit is not None and not self.joint_limit > 0:
+            raise ValueError(f"plant.joint_limit must be > 0, got {self.joint_limit}")
+        if self.timestep is not None and not self.timestep > 0:
+            raise ValueError(f"plant.timestep must be > 0, got {self.timestep}")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Plant:
+    """A robot on the device. Array fields may carry a batch axis (robot variants).
+
+    Attributes:
+      model: the ``mjx.Model``.
+      site_ids: ``(n,)`` control-point site ids, base to tip.
+      qpos_adr: ``(m,)`` qpos address of each actuated joint.
+      joint_range: ``(m, 2)`` command limits (``+-inf`` where unlimited).
+      enabled: ``(m,)`` 1.0 for joints that move, 0.0 for frozen ones.
+      substeps: ``()`` int32, physics steps per controller step: data, so that plants that
+        differ only in it (the gravity and soft_servo scenarios, say) share one compiled program.
+      mode: static setting.
+    """
+
+    model: mjx.Model
+    site_ids: jax.Array
+    qpos_adr: jax.Array
+    joint_range: jax.Array
+    enabled: jax.Array
+    substeps: jax.Array
+    mode: str = dataclasses.field(metadata=dict(static=True), default="kinematic")
+
+    @property
+    def n_points(self) -> int:
+        return self.site_ids.shape[-1]
+
+    @property
+    def n_joints(self) -> int:
+        return self.qpos_adr.shape[-1]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PlantState:
+    """Simulator state of one episode: MJX ``Data`` and the commanded joint targets ``(m,)``."""
+
+    data: mjx.Data
+    command: jax.Array
+
+
+def _configured_model(robot: Robot, config: PlantConfig) -> mujoco.MjModel:
+    model = mujoco.MjModel.from_xml_string(robot.xml) if robot.xml else robot.model
+    if config.gravity is not None:
+        model.opt.gravity[:] = (0.0, 0.0, -9.81) if config.gravity else (0.0, 0.0, 0.0)
+    if config.timestep is not None:
+        model.opt.timestep = config.timestep
+    for key, field in (("damping", "dof_damping"), ("frictionloss", "dof_frictionloss"), ("armature", "dof_armature")):
+        v = getattr(config, key)
+        if v is not None:
+            getattr(model, field)[:] = v
+    if config.kp is not None:
+        if robot.actuator != "position":
+            raise ValueError("plant.kp applies to position servos; this robot has torque motors")
+        model.actuator_gainprm[:, 0] = config.kp
+        model.actuator_biasprm[:, 1] = -config.kp
+    return model
+
+
+def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
+    """Put ``robot`` on the device with the given settings."""
+    m = robot.n_joints
+    n_enabled = m if config.n_enabled is None else int(config.n_enabled)
+    if not 1 <= n_enabled <= m:
+        raise ValueError(f"plant.n_enabled must be between 1 and {m} (robot {robot.name!r} has {m} joints), got {n_enabled}")
+    if config.mode == "pulse" and robot.actuator != "motor":
+        raise ValueError("plant.mode='pulse' (Eq. 18) needs torque motors: build the robot with actuator='motor'")
+    if config.mode == "dynamic" and robot.actuator != "position":
+        raise ValueError("plant.mode='dynamic' needs position servos: build the robot with actuator='position'")
+    model = _configured_model(robot, config)
+    enabled = np.zeros(m, dtype=np.float32)
+    enabled[m - n_enabled:] = 1.0
+    jr = np.array(robot.joint_range, dtype=float)
+    if config.joint_limit is not None:
+        jr[:, 0] = np.maximum(jr[:, 0], -config.joint_limit)
+        jr[:, 1] = np.minimum(jr[:, 1], config.joint_limit)
+        if np.any(jr[:, 0] > jr[:, 1]):
+            raise ValueError(f"plant.joint_limit={config.joint_limit} leaves no range for some joints of {robot.name!r}")
+    return Plant(
+        model=_canonical_statics(mjx.put_model(model), model, config.mode),
+        site_ids=jnp.asarray(robot.site_ids, dtype=jnp.int32),
+        qpos_adr=jnp.asarray(robot.qpos_adr, dtype=jnp.int32),
+        joint_range=jnp.asarray(jr, dtype=jnp.float32),
+        enabled=jnp.asarray(enabled),
+        substeps=jnp.asarray(int(config.substeps), dtype=jnp.int32),
+        mode=config.mode,
+    )
+
+
+#: The model name an MJX model of a plant carries (``names[0]``), whatever the robot is called.
+MODEL_NAME = b"kmfjax"
+
+
+def _canonical_statics(mx: mjx.Model, model: mujoco.MjModel, mode: str) -> mjx.Model:
+    """Make the static metadata MJX keeps in the model (NumPy fields: part of the compiled
+    program's key) the same for robots whose computations are the same.
+
+    - The height-field bounding radii are zeroed when the model has no height field: two robots
+      that differ only in a link length would otherwise compile separately; without height
+      fields they are never read.
+    - The model's own name (the first entry of ``names``) is ``MODEL_NAME``, and the name
+      addresses are shifted to match, so every body, joint, site and actuator keeps its name:
+      ``continuum9`` and ``continuum9_continuous`` differed in nothing else but that name.
+    - In the kinematic mode, ``actuator_ctrllimited`` is all ``False``: that plant never steps
+      the physics, and this flag is the only other static difference between a robot with
+      joint ranges and one without (their ranges themselves are data).
+    """
+    impl = getattr(mx, "_impl", None)
+    if model.nhfield == 0 and impl is not None and hasattr(impl, "geom_rbound_hfield"):
+        impl = impl.replace(geom_rbound_hfield=np.zeros_like(np.asarray(impl.geom_rbound_hfield)))
+        mx = mx.replace(_impl=impl)
+    names = bytes(mx.names)
+    end = names.index(b"\0")
+    shift = len(MODEL_NAME) - end
+    fields = {"names": MODEL_NAME + names[end:]}
+    for f in dataclasses.fields(mx):
+        if f.name.startswith("name_") and f.name.endswith("adr"):
+            adr = getattr(mx, f.name)
+            if isinstance(adr, np.ndarray):
+                fields[f.name] = np.where(adr > end, adr + shift, adr).astype(adr.dtype)
+    if mode == "kinematic" and isinstance(mx.actuator_ctrllimited, np.ndarray):
+        fields["actuator_ctrllimited"] = np.zeros_like(mx.actuator_ctrllimited)
+    return mx.replace(**fields)
+
+
+def _kinematics(plant: Plant, data: mjx.Data, q: jax.Array) -> mjx.Data:
+    qpos = data.qpos.at[plant.qpos_adr].set(q.astype(data.qpos.dtype))
+    return mjx.kinematics(plant.model, data.replace(qpos=qpos))
+
+
+@jax.jit
+def reset(plant: Plant, q0=None) -> PlantState:
+    """The plant at joint vector ``q0 (m,)`` (default zeros), at rest, commands = ``q0``."""
+    data = mjx.make_data(plant.model)
+    q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
+    q0 = jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
+    data = _kinematics(plant, data, q0)
+    if plant.mode == "dynamic":
+        data = data.replace(ctrl=q0.astype(data.ctrl.dtype))
+    return PlantState(data=data, command=q0)
+
+
+@jax.jit
+def observe(plant: Plant, state: PlantState) -> jax.Array:
+    """Control-point poses as DQs, ``(n_points, 8)``: what the tracker shows."""
+    d = state.data
+    return dq_from_mujoco(d.site_xpos[plant.site_ids], d.site_xmat[plant.site_ids])
+
+
+@jax.jit
+def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
+    """Apply an increment ``b (m,)`` of joint-position commands (torque in pulse mode).
+
+    Increments of joints that are not enabled are dropped; commands are
+    clipped to the joint ranges.
+    """
+    b = jnp.asarray(b, state.command.dtype) * plant.enabled.astype(state.command.dtype)
+    data = state.data
+    if plant.mode == "pulse":
+        half = jnp.maximum(plant.substeps // 2, 1)
+
+        def pulse(i, d):
+            s = jnp.where(i < half, 1.0, -1.0)
+            return mjx.step(plant.model, d.replace(ctrl=(s * b).astype(d.ctrl.dtype)))
+
+        data = jax.lax.fori_loop(0, plant.substeps, pulse, data)
+        data = data.replace(ctrl=jnp.zeros_like(data.ctrl))
+        return PlantState(data=data, command=state.command + b)
+    command = jnp.clip(state.command + b, plant.joint_range[:, 0], plant.joint_range[:, 1])
+    if plant.mode == "kinematic":
+        return PlantState(data=_kinematics(plant, data, command), command=command)
+    data = data.replace(ctrl=command.astype(data.ctrl.dtype))
+
+    data = jax.lax.fori_loop(0, plant.substeps, lambda _, d: mjx.step(plant.model, d), data)
+    # Site poses of the final state (mjx.step leaves them at the pre-step positions).
+    data = mjx.kinematics(plant.model, data)
+    return PlantState(data=data, command=command)
+
+
+def joint_positions(plant: Plant, state: PlantState) -> jax.Array:
+    """True joint positions ``(m,)``. For traces and plots only: never give it to a controller."""
+    return state.data.qpos[plant.qpos_adr]
+
+
+@jax.jit
+def poses_at(plant: Plant, q: jax.Array) -> jax.Array:
+    """Control-point DQs ``(n_points, 8)`` at joint vector ``q (m,)`` (no clipping): for targets."""
+    data = mjx.make_data(plant.model)
+    data = _kinematics(plant, data, jnp.asarray(q, data.qpos.dtype))
+    return dq_from_mujoco(data.site_xpos[plant.site_ids], data.site_xmat[plant.site_ids])
+
+
+def jacobian(plant, q: jax.Array) -> jax.Array:
+    """True task Jacobian ``(6 n, m)`` of ``plant``'s control points at joints ``q (m,)``.
+
+    Rows per point: d(position)/dq (3) and the world-frame angular velocity
+    per unit joint rate (3), from MJX's own Jacobian (``mjx.jac``, after
+    ``kinematics`` and ``com_pos``) at the control-point sites.
+    """
+    model = plant.model
+    data = mjx.make_data(model)
+    data = mjx.kinematics(model, data.replace(qpos=data.qpos.at[plant.qpos_adr].set(q.astype(data.qpos.dtype))))
+    data = mjx.com_pos(model, data)
+    # dof index of each actuated joint (hinge/slide: one dof each).
+    joint = jnp.argmax(jnp.asarray(model.jnt_qposadr)[None, :] == plant.qpos_adr[:, None], axis=1)
+    dof = jnp.asarray(model.jnt_dofadr)[joint]
+    body = jnp.asarray(model.site_bodyid)[plant.site_ids]
+
+    def one(point, b):
+        jp, jr = mjx.jac(model, data, point, b)  # (nv, 3) each
+        return jnp.concatenate([jp[dof].T, jr[dof].T], axis=0)  # (6, m)
+
+    J = jax.vmap(one)(data.site_xpos[plant.site_ids], body)  # (n, 6, m)
+    return J.reshape(-1, q.shape[0]).astype(q.dtype)

@@ -1,0 +1,141 @@
+"""The import-layer contract: each layer of ``kmfjax`` imports only the layers below it.
+
+Read from the source with ``ast`` (every ``import`` and ``from ... import`` of a ``kmfjax`` module,
+at any depth of a function, lazy imports included; ``if TYPE_CHECKING:`` blocks are not imports at
+run time and are left out), so a violation is found without importing anything. The layers and
+what sits beside them are documented in ``docs/architecture.md``.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "kmfjax"
+
+#: Bottom to top: a module may import its own layer and those before it.
+LAYERS = ("dq", "control", "sim", "engine", "analysis", "app")
+#: Private helpers every layer may use (JAX and Hydra private APIs; XLA flags set at import; where the configs are).
+BASE = ("_compat", "_xla_flags", "_config_paths")
+#: Beside the layers: ``online`` (a controller in a real loop: may use the layers up to ``engine``)
+#: and ``reference`` (the independent sequential reference: tests only; it imports no layer).
+BESIDE = {"online": LAYERS.index("engine"), "reference": -1}
+MAX_LINES = 400
+
+
+def _modules():
+    return sorted(p for p in PKG.rglob("*.py"))
+
+
+def _unit(path: Path) -> str:
+    """The first part of the module's dotted name under ``kmfjax`` (its layer or top-level module)."""
+    rel = path.relative_to(PKG).with_suffix("").parts
+    return "__init__" if rel == ("__init__",) else rel[0]
+
+
+def _name(path: Path) -> str:
+    rel = path.relative_to(PKG).with_suffix("").parts
+    return ".".join(("kmfjax", *[p for p in rel if p != "__init__"]))
+
+
+def _type_checking(node) -> bool:
+    t = node.test
+    return (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
+        isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING")
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """``(line, dotted kmfjax module)`` of every import in ``path`` (relative imports resolved)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = _name(path).split(".") if path.name == "__init__.py" else _name(path).split(".")[:-1]
+    out = []
+
+    def visit(node):
+        if isinstance(node, ast.If) and _type_checking(node):
+            for n in node.orelse:
+                visit(n)
+            return
+        if isinstance(node, ast.Import):
+            out.extend((node.lineno, a.name) for a in node.names if a.name.split(".")[0] == "kmfjax")
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] == "kmfjax":
+                # ``from kmfjax.x import y``: y may be a module of x
+                out.extend((node.lineno, f"{mod}.{a.name}") for a in node.names)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return out
+
+
+def _rank(unit: str) -> int | None:
+    if unit in LAYERS:
+        return LAYERS.index(unit)
+    return None
+
+
+def _allowed(src: str, target: str) -> bool:
+    parts = target.split(".")
+    if len(parts) == 1:  # ``import kmfjax``: only the top level and the modules beside the layers
+        return src in ("__init__", *BESIDE)
+    dst = parts[1]
+    if dst in BASE or dst == "__version__":
+        return True
+    if src == "__init__":
+        return True  # the curated surface re-exports every layer
+    if src == dst:
+        return True
+    if src in BASE:
+        return False
+    if dst in BESIDE:
+        return False  # nothing in the library depends on online or the test reference
+    if dst not in LAYERS:  # a name of the top level (``from kmfjax import dq`` is the layer dq)
+        return False
+    limit = BESIDE[src] if src in BESIDE else _rank(src)
+    return limit is not None and LAYERS.index(dst) <= limit
+
+
+def test_every_module_belongs_to_a_layer_or_is_named_beside_them():
+    units = {_unit(p) for p in _modules()}
+    assert units <= {"__init__", *LAYERS, *BASE, *BESIDE}, sorted(units - {"__init__", *LAYERS, *BASE, *BESIDE})
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PKG)))
+def test_imports_point_down_the_layers(path):
+    src = _unit(path)
+    bad = [f"line {line}: {target}" for line, target in _imports(path) if not _allowed(src, target)]
+    assert not bad, f"{_name(path)} ({src}) imports above its layer: {bad}"
+
+
+def test_the_contract_catches_an_upward_import(tmp_path):
+    """The checker itself: a control module importing the engine is refused; a lazy import too."""
+    pkg = tmp_path / "kmfjax" / "control"
+    pkg.mkdir(parents=True)
+    f = pkg / "bad.py"
+    f.write_text("import jax\n\ndef g():\n    from kmfjax.engine import rollout\n    return rollout\n")
+    global PKG
+    old = PKG
+    PKG = tmp_path / "kmfjax"
+    try:
+        assert _imports(f) == [(4, "kmfjax.engine.rollout")]
+        assert not _allowed(_unit(f), "kmfjax.engine.rollout")
+        assert _allowed(_unit(f), "kmfjax.dq")
+    finally:
+        PKG = old
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PKG)))
+def test_modules_are_small_or_say_why(path):
+    """At most 400 lines, unless the module's docstring says why it is longer ("Longer than ...")."""
+    lines = len(path.read_text().splitlines())
+    if lines <= MAX_LINES:
+        return
+    doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+    assert f"Longer than {MAX_LINES} lines" in doc, f"{_name(path)} has {lines} lines and no reason in its docstring"
