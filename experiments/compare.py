@@ -1,6 +1,6 @@
-"""Print KMF, Broyden and DLS side by side per scenario from a ``compare`` multirun.
+"""Print KMF, KMF in the paper's form, Broyden and DLS side by side per scenario from a ``compare`` multirun.
 
-    kmfjax -m experiment=compare                           # 3 controllers x 6 scenarios, 1,000 targets each
+    kmfjax -m experiment=compare                           # 4 controllers x 10 scenarios, 1,000 targets each
     kmfjax -m experiment=compare scenario=nominal arrangement=robot_sites robot=planar2,arm3,panda7,snake
     python experiments/compare.py multirun/compare          # every compare multirun under it
 

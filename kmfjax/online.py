@@ -28,7 +28,7 @@ wrong shape, a non-finite value beside finite ones, a quaternion whose norm is n
 The step is compiled once per process for a configuration and size, on the first call
 (``jax.jit``, the configuration's numbers as constants), and shared by every ``Controller`` with
 those settings; later calls only run it. ``state`` is the controller's state (a pytree of arrays,
-e.g. KMF's ``ControllerState`` with its memory); ``save``/``load`` write it to and read it from a
+e.g. KMF's ``KMFState`` with its memory); ``save``/``load`` write it to and read it from a
 ``.npz`` file, so an arm's learned memory survives a restart; ``reset(keep_memory=True)``
 starts a new reach with the memory kept.
 """
@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kmfjax.control.episode import DONE, PHASES, REASONS
+from kmfjax.control.bookkeeping import episode_step
 from kmfjax.control.registry import build, spec_of
 
 __all__ = ["Controller", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
@@ -224,26 +225,26 @@ class Controller:
     @property
     def phase(self) -> str:
         """``"discovery"``, ``"exploration"``, ``"exploitation"``, ``"hold"`` or ``"done"``."""
-        return PHASES[int(self.state.phase)]
+        return PHASES[int(self.state.status.phase)]
 
     @property
     def done(self) -> bool:
-        return int(self.state.phase) == DONE
+        return int(self.state.status.phase) == DONE
 
     @property
     def success(self) -> bool:
         """Stopped because the targets were reached (as the tracker saw them)."""
-        return bool(self.state.success)
+        return bool(self.state.status.success)
 
     @property
     def reason(self) -> str:
         """Why it stopped (``kmfjax.control.episode.REASONS``): ``"none"`` while running or on success."""
-        return REASONS[int(self.state.reason)]
+        return REASONS[int(self.state.status.reason)]
 
     @property
     def S(self) -> np.ndarray:
         """The assignment the controller uses (given, or found by its discovery probes)."""
-        return np.asarray(self.state.S)
+        return np.asarray(getattr(self.state, "S", self._S))
 
     # -- keeping what it learned ----------------------------------------------------------------
     def _meta(self) -> dict:
@@ -292,7 +293,7 @@ def _programs(config, n: int, m: int, settles: bool):
     every ``Controller`` with these settings (one compilation per process, whatever the instances)."""
     ctrl = build(config)
     init = jax.jit(lambda key, S, noise: ctrl.init(key, n, m, S, noise, settles))
-    step = jax.jit(lambda state, obs, targets: ctrl.step(state, obs, targets, None))
+    step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None))
     return init, step
 
 

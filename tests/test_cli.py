@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import SMALL
 
@@ -68,9 +69,68 @@ def test_an_unknown_key_fails_with_or_without_plus_suggesting_the_key(tmp_path, 
     assert done.returncode == 2
     assert done.stderr.strip() == ("kmfjax: error: controler.k: unknown key; did you mean controller.k?  "
                                    "(--verbose: the traceback)"), done.stderr
-    assert not (tmp_path / "run" / "manifest.json").exists()
-    if not override.startswith("+"):  # refused before Hydra made the run directory
-        assert not (tmp_path / "run").exists()
+    assert not (tmp_path / "run").exists()  # refused before Hydra made it, or by the plan: the folder removed
+
+
+@pytest.mark.parametrize("multirun", [False, True], ids=["run", "sweep"])
+def test_a_key_of_another_controller_is_one_line_naming_that_controllers_keys(tmp_path, multirun):
+    """``controller=broyden controller.k=8`` (no ``+``): not Hydra's five lines advising ``+controller.k=8``. A
+    single run is refused before Hydra composes; a sweep over controllers by Hydra's composition, translated."""
+    chosen = ["-m", "experiment=smoke", "controller=kmf,broyden"] if multirun else ["experiment=smoke", "controller=broyden"]
+    done = _run("kmfjax", *chosen, "controller.k=8", f"hydra.run.dir={tmp_path / 'run'}",
+                f"hydra.sweep.dir={tmp_path / 'sweep'}")
+    assert done.returncode == 2, done.stderr
+    [line] = done.stderr.strip().splitlines()
+    assert line.startswith("kmfjax: error: controller.k: unknown key for controller broyden (k is a key of kmf"), line
+    assert "'step_size'" in line and "+controller.k" not in line, line
+    near = _run("kmfjax", "experiment=smoke", "controller=broyden", "controller.dampin=1",
+                f"hydra.run.dir={tmp_path / 'run'}")
+    assert near.returncode == 2 and "did you mean controller.damping?" in near.stderr, near.stderr
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("option, nearest", [("robot=nosuch", None), ("experiment=smok", "experiment=smoke"),
+                                             ("plant=dynamc", "plant=dynamic")])
+def test_an_unknown_group_option_is_one_line_with_the_options(tmp_path, option, nearest):
+    done = _run("kmfjax", "experiment=smoke", option, f"hydra.run.dir={tmp_path / 'run'}")
+    assert done.returncode == 2, done.stderr
+    [line] = done.stderr.strip().splitlines()  # not Hydra's 13 lines with its search path
+    group = option.split("=")[0]
+    assert line.startswith(f"kmfjax: error: {option}: no such option of {group}"), line
+    options = sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
+    assert f"the options are {', '.join(options)}" in line, line
+    assert (f"did you mean {nearest}?" in line) if nearest else ("did you mean" not in line), line
+    assert "search path" not in line and not (tmp_path / "run").exists()
+
+
+def test_a_run_refused_by_the_plan_leaves_nothing_behind(tmp_path):
+    """``sigma=-1``: the one-line error, and no run folder (``error.json`` there would make ``kmfjax-jobs`` exit 1
+    and ``kmfjax-show`` list a failed job); a folder that was there before stays."""
+    done = _run("kmfjax", "experiment=smoke", "sigma=-1", f"hydra.run.dir={tmp_path / 'new' / 'run'}")
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "kmfjax: error: sigma: (success threshold) must be > 0, got -1.0  (--verbose: the traceback)"], done.stderr
+    assert not (tmp_path / "new").exists()  # neither the run folder nor the one Hydra made above it
+    (tmp_path / "mine").mkdir()
+    assert _run("kmfjax", "experiment=smoke", "sigma=-1", f"hydra.run.dir={tmp_path / 'mine'}").returncode == 2
+    assert (tmp_path / "mine").is_dir() and not any((tmp_path / "mine").iterdir())
+    default = _run("kmfjax", "experiment=smoke", "sigma=-1", cwd=tmp_path)  # outputs/smoke/<date_time>
+    assert default.returncode == 2 and not (tmp_path / "outputs").exists()
+    jobs = _run("kmfjax-jobs", str(tmp_path))
+    assert jobs.returncode == 2 and "no runs under" in jobs.stdout, jobs.stdout
+
+
+def test_a_failure_after_the_run_started_still_leaves_error_json(tmp_path):
+    """A run that started (accepted, its snapshot written) and then failed is a failed job for ``kmfjax-jobs``:
+    here ``config.yaml`` cannot be written (a folder of that name), before anything compiles."""
+    run = tmp_path / "run"
+    (run / "config.yaml").mkdir(parents=True)
+    done = _run("kmfjax", "experiment=smoke", f"hydra.run.dir={run}")
+    assert done.returncode not in (0, 2) and "IsADirectoryError" in done.stderr, done.stderr[-2000:]
+    error = json.loads((run / "error.json").read_text())
+    assert error["type"] == "IsADirectoryError" and (run / ".hydra" / "config.yaml").is_file()
+    jobs = _run("kmfjax-jobs", str(run))
+    assert jobs.returncode == 1 and "failed" in jobs.stdout and "IsADirectoryError" in jobs.stdout, jobs.stdout
 
 
 def test_the_schema_suggests_the_nearest_key_at_every_level():
@@ -124,14 +184,21 @@ def test_bare_kmfjax_prints_the_help_and_a_hint_and_runs_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-#: ``experiment=smoke`` measured at seed 0 on the CPU (README, "Experiments"): successes of 8 per robot.
+#: ``experiment=smoke`` at seed 0 as one 2-core CPU machine measured it (README, "Experiments"): successes of 8.
 SMOKE_SUCCESSES = {"continuum9": 8, "continuum9_continuous": 8, "arm3": 8, "planar2": 8, "panda7": 8, "arm12": 7,
                    "snake": 5}
+#: What the slow test asks for: a floor, not those counts. They are one machine's: another machine gave snake 3/8
+#: with the same seed (XLA compiles the float32 arithmetic for each CPU, and an episode near its budget or sigma
+#: turns on the last bits), so an exact count fails on a healthy installation elsewhere. The floor is the lowest
+#: count measured less one episode of slack (snake: 3 - 1; for the others only one machine's count is known): it is
+#: there to catch a controller or plant that stopped working, not a machine's rounding.
+SMOKE_FLOORS = {"continuum9": 7, "continuum9_continuous": 7, "arm3": 7, "planar2": 7, "panda7": 7, "arm12": 6,
+                "snake": 2}
 
 
 @pytest.mark.parametrize("robot", builtin_names())
 def test_smoke_plans_on_every_builtin_robot_with_its_own_sites(robot):
-    assert robot in SMOKE_SUCCESSES  # a new robot gets its measured smoke result in the README too
+    assert robot in SMOKE_SUCCESSES and robot in SMOKE_FLOORS  # a new robot: its measured result in the README too
     cfg = compose(["experiment=smoke", f"robot={robot}"])
     p = plan(cfg)
     assert [c.sites for c in p.cells] == [tuple(p.robots["robot"].sites)]
@@ -140,10 +207,11 @@ def test_smoke_plans_on_every_builtin_robot_with_its_own_sites(robot):
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", builtin_names())
 def test_smoke_runs_on_every_builtin_robot_as_the_readme_says(tmp_path, robot):
+    """At least the robot's floor (``SMOKE_FLOORS``: why a floor, not the README's one-machine count)."""
     done = _run("kmfjax", "experiment=smoke", f"robot={robot}", "progress=false", f"hydra.run.dir={tmp_path}")
     assert done.returncode == 0, done.stderr[-2000:]
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["episodes"] == 8 and s["successes"] == SMOKE_SUCCESSES[robot], s["successes"]
+    assert s["episodes"] == 8 and s["successes"] >= SMOKE_FLOORS[robot], (s["successes"], SMOKE_SUCCESSES[robot])
 
 
 def test_an_arrangement_made_for_another_robot_suggests_robot_sites():
@@ -202,6 +270,73 @@ def test_kmfjax_show_prints_a_run_and_a_sweep_and_writes_figures(sweep, tmp_path
         assert (tmp_path / "fig" / name).read_bytes()[:4] == b"\x89PNG", name
     empty = _run("kmfjax-show", str(tmp_path / "nothing"))
     assert empty.returncode == 2 and "no episodes.parquet" in empty.stderr
+
+
+def test_kmfjax_jobs_not_complete_says_when_every_job_is_complete(sweep):
+    done = _run("kmfjax-jobs", str(sweep), "--not-complete")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.strip() == "all 2 jobs complete" and "Empty DataFrame" not in done.stdout, done.stdout
+
+
+def test_kmfjax_render_names_a_missing_episode_in_plain_integers(sweep, tmp_path):
+    done = _run("kmfjax-render", str(sweep / "0"), "--episode", "9", "--out", str(tmp_path / "ep.gif"))
+    assert done.returncode == 2 and not (tmp_path / "ep.gif").exists()
+    assert done.stderr.strip() == f"kmfjax-render: {sweep / '0'}: no episode 9 in cell 0 (episodes 0..1, cells 0)", \
+        done.stderr
+
+
+def test_a_refused_run_of_another_robot_names_only_the_values_that_differ(sweep):
+    """Not both whole DH tables: the rows' count, the robot's name and sites, then single DH values, cut at 8."""
+    run = sweep / "0"
+    before = _digests(run)
+    done = _run("kmfjax", "experiment=smoke", *SMALL, "sigma=0.02", "robot=arm3", f"hydra.run.dir={run}")
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()
+    assert "holds another run (its manifest.json differs in robot.dh: 9 rows -> 3 rows, " in line, line
+    assert "robot.name: 'continuum9' -> 'arm3'" in line and "robot.dh[0].d: '<absent>' -> 0.1" in line, line
+    assert "{'a': 0.05" not in line and "more)" in line and len(line) < 700, line
+    assert _digests(run) == before
+
+
+def test_kmfjax_show_titles_its_figures_and_puts_a_bin_edge_at_sigma(sweep, tmp_path):
+    from PIL import Image
+
+    from kmfjax.app.results import load
+    from kmfjax.app.show import dist_bins
+
+    done = _run("kmfjax-show", str(sweep), "--figures", str(tmp_path / "fig"))
+    assert done.returncode == 0, done.stderr
+    for name in ("success.png", "steps.png", "final_dist.png", "distance.png"):
+        with Image.open(tmp_path / "fig" / name) as im:
+            assert im.text.get("Title") == str(sweep), (name, im.text)  # drawn as the figure's title too
+    ep = load(sweep)
+    bins = dist_bins(ep["final_dist_max"], ep["sigma"])
+    assert {0.02, 0.03} <= set(bins.tolist())  # an edge exactly at every sigma: no bin holds hits and misses
+    assert bins[0] <= ep["final_dist_max"].min() and bins[-1] >= ep["final_dist_max"].max()
+    assert np.all(np.diff(bins) > 0)
+
+
+def test_a_run_from_python_logs_its_progress_and_writes_its_log_file(sweep, tmp_path):
+    """``kmfjax.run_experiment`` with no logging configured: the command line's INFO lines on stderr, once each,
+    and in ``kmfjax.log``; a run refused by the plan logs no file (and makes no folder). The command line's own
+    log (Hydra's job logging) has each line once too: no second handler there."""
+    code = ("import sys, kmfjax\n"
+            "from kmfjax.app.schema import ConfigError\n"
+            "try:\n"
+            "    kmfjax.run_experiment(kmfjax.compose(['experiment=smoke', 'sigma=-1']), sys.argv[1] + '/refused')\n"
+            "except ConfigError as e:\n"
+            "    print('refused:', e)\n"
+            f"kmfjax.run_experiment(kmfjax.compose(['experiment=smoke', *{SMALL!r}]), sys.argv[1] + '/run')\n")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=600,
+                          env=os.environ.copy())
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "refused: sigma:" in done.stdout and not (tmp_path / "refused").exists()
+    log_file = (tmp_path / "run" / "kmfjax.log").read_text()
+    for text in ("smoke: 1 cell(s) x 2 episodes", "compiling the episode program", "chunk of 2 episodes done in",
+                 "smoke: continuum9, controller kmf"):
+        assert done.stderr.count(text) == 1 and log_file.count(text) == 1, (text, done.stderr[-3000:], log_file)
+    assert "[kmfjax][INFO]" in done.stderr
+    assert (sweep / "0" / "kmfjax.log").read_text().count("compiling the episode program") == 1
 
 
 def test_the_run_log_holds_its_records_until_the_run_starts(tmp_path):

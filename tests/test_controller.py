@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from kmfjax.control import registry
+from kmfjax.control.bookkeeping import episode_step
 from kmfjax.control.baselines import BroydenConfig
 from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig
 from kmfjax.dq import dq_dist, dq_from_pose
@@ -66,9 +67,9 @@ def _rollout(config, dtype: str = "float32"):
             q, cs = carry
             miss = x
             obs = jnp.where(miss[:, None], jnp.nan, poses(q))
-            new, b, info = ctrl.step(cs, obs, targets, None)
-            q = jnp.where(cs.phase == DONE, q, q + b)
-            return (q, new), {"b": b, "phase": info["phase"], "done": new.phase == DONE, "steps": new.steps,
+            new, b, info = episode_step(ctrl, cs, obs, targets, None)
+            q = jnp.where(cs.status.phase == DONE, q, q + b)
+            return (q, new), {"b": b, "phase": info["phase"], "done": new.status.phase == DONE, "steps": new.status.steps,
                               "memory": jnp.sum(new.memory.valid) if hasattr(new, "memory") else jnp.int32(0)}
 
         (q, cs), tr = jax.lax.scan(body, (jnp.zeros(M, dt), cs), lost)
@@ -106,20 +107,20 @@ def test_kmf_reaches_random_targets(dtype):
         q, cs, tr = _run(KMF, tq, dtype)
         final = jax.vmap(lambda a, b: dq_dist(poses(a), poses(b)))(q, jnp.asarray(tq, q.dtype))
     assert q.dtype == jnp.dtype(dtype)
-    ok = np.asarray(cs.success)
-    assert ok.sum() >= 7, (ok, np.asarray(cs.steps))
+    ok = np.asarray(cs.status.success)
+    assert ok.sum() >= 7, (ok, np.asarray(cs.status.steps))
     assert np.all(np.asarray(final)[ok] < KMF.sigma)
-    assert np.all(np.asarray(cs.reason)[ok] == REASON_NONE)
+    assert np.all(np.asarray(cs.status.reason)[ok] == REASON_NONE)
     # The start explores the actuators that move a point (all three here) plus the margin, then exploits.
-    np.testing.assert_array_equal(np.asarray(cs.explore_steps)[ok], M + EXPLORE_MARGIN)
+    np.testing.assert_array_equal(np.asarray(cs.status.explore_steps)[ok], M + EXPLORE_MARGIN)
     phases = np.asarray(tr["phase"])
     assert np.all(phases[:, :M + EXPLORE_MARGIN] == EXPLORE) and np.all(phases[ok, M + EXPLORE_MARGIN] == EXPLOIT)
 
 
 def test_broyden_reaches_the_same_targets_through_the_same_interface():
     q, cs, _ = _run(BROYDEN, _targets(8))
-    assert np.asarray(cs.success).sum() >= 7
-    np.testing.assert_array_equal(np.asarray(cs.explore_steps), M)  # one probe per actuator
+    assert np.asarray(cs.status.success).sum() >= 7
+    np.testing.assert_array_equal(np.asarray(cs.status.explore_steps), M)  # one probe per actuator
 
 
 def test_a_finished_episode_is_frozen_and_sends_nothing():
@@ -135,9 +136,9 @@ def test_a_finished_episode_is_frozen_and_sends_nothing():
 
 def test_out_of_budget_stops_with_reason_budget():
     _, cs, tr = _run(KMF, _targets(2), shift=2.0)  # 2 m beyond an arm of 0.9 m
-    np.testing.assert_array_equal(np.asarray(cs.steps), KMF.budget)
-    assert not np.asarray(cs.success).any() and np.all(np.asarray(cs.reason) == REASON_BUDGET)
-    assert np.all(np.asarray(cs.phase) == DONE)
+    np.testing.assert_array_equal(np.asarray(cs.status.steps), KMF.budget)
+    assert not np.asarray(cs.status.success).any() and np.all(np.asarray(cs.status.reason) == REASON_BUDGET)
+    assert np.all(np.asarray(cs.status.phase) == DONE)
 
 
 def test_a_missing_marker_is_a_hold_that_counts_against_the_budget():
@@ -157,6 +158,6 @@ def test_probe_discovery_finds_the_assignment():
     cfg = KMFConfig(budget=120, discovery="probe")
     _, cs, tr = _run(cfg, _targets(4))
     np.testing.assert_array_equal(np.asarray(cs.S), np.broadcast_to(S_TRUE, (4, N, M)))
-    np.testing.assert_array_equal(np.asarray(cs.discovery_steps), 2 * M)
+    np.testing.assert_array_equal(np.asarray(cs.status.discovery_steps), 2 * M)
     assert np.all(np.asarray(tr["phase"])[:, : 2 * M] == DISCOVERY)
-    assert np.asarray(cs.success).sum() >= 3
+    assert np.asarray(cs.status.success).sum() >= 3

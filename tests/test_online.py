@@ -19,6 +19,9 @@ from kmfjax.reference.dq import translation
 from kmfjax.sim.targets import random_tasks
 
 CFG = KMFConfig(budget=25)
+#: The float64 replay's settings: other than CFG's, so that its programs are its own (the format test
+#: counts CFG's compilations).
+CFG64 = KMFConfig(budget=30)
 
 
 @pytest.fixture(scope="module")
@@ -66,11 +69,11 @@ def test_the_online_controller_gives_the_engines_commands():
         S = oracle_assignment(robot, plant)
         tasks = random_tasks(plant, jax.random.key(3), 8, -0.6, 0.6)
         key = jax.random.key(0)
-        res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True, dtype="float64"))
+        res = run_episodes(plant, tasks, CFG64, key, S=S, engine=EngineConfig(chunk_size=8, trace=True, dtype="float64"))
         tr = res["trace"]
         exact = inexact = 0
         for e in range(8):
-            ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S),
+            ctrl = online.Controller(CFG64, plant.n_points, plant.n_joints, S=np.asarray(S),
                                      key=jax.random.fold_in(key, e), dtype=jnp.float64)
             targets = np.asarray(tasks.targets[e])
             regressed = False
@@ -87,7 +90,7 @@ def test_the_online_controller_gives_the_engines_commands():
                 if ctrl.done:
                     break
             assert ctrl.done and ctrl.success == bool(res["success"][e]) and ctrl.reason == "none"
-            assert int(ctrl.state.steps) == int(res["steps"][e])
+            assert int(ctrl.state.status.steps) == int(res["steps"][e])
         assert exact > 20 and inexact > 20 and res["success"].all()
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from kmfjax.control import registry
+from kmfjax.control.bookkeeping import Status, init_status
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, EXPLOIT, REASON_BUDGET, REASON_NONE
 
@@ -30,37 +31,29 @@ class RampConfig:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class RampState:
+    status: Status
     S: jax.Array
-    phase: jax.Array
-    steps: jax.Array
-    explore_steps: jax.Array
-    discovery_steps: jax.Array
-    success: jax.Array
-    reason: jax.Array
 
 
 def make_ramp(config: RampConfig) -> registry.Controller:
+    """The controller's algorithm alone: no word of finished episodes (the engine's bookkeeping stops it)."""
+
     def init(key, n, m, S, tracker_noise, settles):
-        i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-        return RampState(S=S, phase=i32(EXPLOIT), steps=i32(0), explore_steps=i32(0), discovery_steps=i32(0),
-                         success=jnp.asarray(False), reason=i32(REASON_NONE))
+        return RampState(status=init_status(EXPLOIT), S=S)
 
     def step(state, observation, targets, aux):
         assert aux is None  # a model-free controller is given poses only
         dist = dq_dist(observation, targets)
         reached = jnp.all(dist < config.sigma)
-        out = state.steps >= config.budget
-        stop = reached | out
-        b = jnp.where(stop | (state.phase == DONE), 0.0, config.gain) * jnp.ones(state.S.shape[1], state.S.dtype)
-        new = dataclasses.replace(
-            state, phase=jnp.where(stop, DONE, EXPLOIT).astype(jnp.int32), success=reached,
-            steps=state.steps + (~stop).astype(jnp.int32),
-            reason=jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE).astype(jnp.int32))
-        new = jax.tree_util.tree_map(lambda a, c: jnp.where(state.phase == DONE, a, c), state, new)
-        return new, b, {"phase": new.phase, "dist": dist}
+        stop = reached | (state.status.steps >= config.budget)
+        b = jnp.where(stop, 0.0, config.gain) * jnp.ones(state.S.shape[1], state.S.dtype)
+        status = dataclasses.replace(state.status, phase=jnp.where(stop, DONE, EXPLOIT).astype(jnp.int32),
+                                     success=reached, steps=state.status.steps + (~stop).astype(jnp.int32),
+                                     reason=jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE).astype(jnp.int32))
+        return dataclasses.replace(state, status=status), b, {"phase": status.phase, "dist": dist}
 
     return registry.Controller(init=init, step=step, needs_S=False,
-                               report=lambda state: {"ramp_steps": state.steps})
+                               report=lambda state: {"ramp_steps": state.status.steps})
 
 
 registry.register("ramp", RampConfig, make_ramp)
@@ -100,6 +93,51 @@ def test_engine_stops_a_controller_at_its_budget(planar):
     assert not res["success"].any()
     np.testing.assert_array_equal(res["steps"], [6, 6])
     assert set(res["reason"]) == {REASON_BUDGET}
+
+
+@dataclasses.dataclass(frozen=True)
+class StubbornConfig:
+    sigma: float = 0.03
+    budget: int = 20
+    confirm: int = 3
+    after: int = 3
+
+
+def make_stubborn(config: StubbornConfig) -> registry.Controller:
+    """Says DONE after ``after`` commands, yet would go on commanding and counting for ever."""
+
+    def init(key, n, m, S, tracker_noise, settles):
+        return RampState(status=init_status(EXPLOIT), S=S)
+
+    def step(state, observation, targets, aux):
+        steps = state.status.steps + 1
+        status = dataclasses.replace(state.status, steps=steps,
+                                     phase=jnp.where(steps >= config.after, DONE, EXPLOIT).astype(jnp.int32))
+        return dataclasses.replace(state, status=status), jnp.full(state.S.shape[1], 0.01, state.S.dtype), {
+            "phase": status.phase, "dist": dq_dist(observation, targets), "gain": jnp.float32(1.0)}
+
+    return registry.Controller(init=init, step=step, needs_S=False)
+
+
+registry.register("stubborn", StubbornConfig, make_stubborn)
+
+
+def test_a_controller_that_forgets_it_stopped_is_stopped_by_the_engine(planar):
+    """The episode contract: once a controller says DONE, its state is frozen, its commands are zero and its
+    trace rows are idle (phase done, its own diagnostics zero), whatever its ``step`` would do."""
+    from kmfjax.engine.rollout import EngineConfig, run_episodes
+    from kmfjax.sim.targets import joint_task, stack_tasks
+
+    robot, plant = planar
+    task = stack_tasks(joint_task(plant, [0.5, 0.5]), 2)
+    res = run_episodes(plant, task, StubbornConfig(after=3), jax.random.key(0), engine=EngineConfig(trace=True))
+    np.testing.assert_array_equal(res["steps"], [3, 3])
+    # two commands of 0.01 rad; the step that says DONE and every later one send nothing
+    np.testing.assert_allclose(res["final_q"], 0.02, atol=1e-6)
+    tr = res["trace"]
+    assert tr["b"].shape[1] == 21  # the budget and a final judgement
+    assert np.all(tr["b"][:, :2] == 0.01) and np.all(tr["b"][:, 2:] == 0)
+    assert np.all(tr["phase"][:, 2:] == DONE) and np.all(tr["gain"][:, 3:] == 0) and np.all(tr["gain"][:, :3] == 1)
 
 
 def test_registry_lists_and_refuses():

@@ -17,7 +17,7 @@ import numpy as np
 
 from kmfjax.engine import program_store
 from kmfjax.engine.rollout import oracle_assignment, run_episodes
-from kmfjax.app.plan import Cell, Plan, _wrap
+from kmfjax.app.plan import Cell, Plan
 from kmfjax.sim.plant import Plant, make_plant
 from kmfjax.control.registry import build
 from kmfjax.app.results import episodes_frame, steps_frame
@@ -72,15 +72,15 @@ def cell_inputs(p: Plan, cell: Cell, key, start: int = 0, count: int | None = No
     ``p.episodes``), as ``kmfjax.app.experiment.run`` does. Random target ``i`` comes from ``fold_in(fold_in(key, 0), i)``,
     so a range gives the same tasks as the whole cell would."""
     robot = p.robots[cell.arrangement]
-    pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)
-    plant = _wrap("plant", make_plant, robot, pcfg)
-    plant_after = _wrap("plant", make_plant, p.after[cell.arrangement], pcfg) if p.after else None
+    pcfg = dataclasses.replace(p.plant, n_enabled=cell.dof)  # the plan checked the plant against every robot
+    plant = make_plant(robot, pcfg)
+    plant_after = make_plant(p.after[cell.arrangement], pcfg) if p.after else None
     final_plant = plant if plant_after is None else plant_after  # targets: reachable by the robot at the end
     E = p.episodes - int(start) if count is None else int(count)
     tasks, target_id = cell_tasks(p, cell, robot, final_plant, key, int(start), E)
     model = None
     if build(p.controller).needs_model:
-        model = _wrap("plant", make_plant, p.models[cell.arrangement], pcfg)
+        model = make_plant(p.models[cell.arrangement], pcfg)
     return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
 
 

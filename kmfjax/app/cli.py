@@ -12,6 +12,7 @@ import datetime
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
 import traceback
@@ -150,13 +151,18 @@ def app(cfg: DictConfig) -> dict:
     already holds a run (``manifest.json``, ``run.lock`` or a finished run) is touched only once the run
     store has accepted this config there (the same run, to resume or to find finished): until then the
     job writes nothing into it (Hydra's ``.hydra/`` snapshot and the log file wait, ``kmfjax.app.run_log``),
-    so a refused command leaves it byte for byte as it was. A job that raises in a directory of its own
-    leaves ``error.json`` (type, message, traceback) there and re-raises, so Hydra reports it too; running
-    the job again removes the file when it starts (while it runs, ``kmfjax.jobs`` lists it as unfinished).
+    so a refused command leaves it byte for byte as it was. A single run refused before it started (a
+    ``ConfigError`` of the plan: a wrong value, a key added with ``+``) leaves nothing at all: no snapshot, no
+    ``error.json``, not even the folders Hydra made for it (``kmfjax.app.run_log.RunDirWatch``). A job that
+    raises otherwise in a directory of its own (a sweep's job from its start; a single run once it started, or
+    crashing before) leaves ``error.json`` (type, message, traceback) there and re-raises, so Hydra reports it
+    too; running the job again removes the file when it starts (while it runs, ``kmfjax.jobs`` lists it as
+    unfinished).
     """
     hc = HydraConfig.get()
     out = Path(hc.runtime.output_dir)
     started = False
+    fresh = not _holds_a_run(out)
 
     def start():
         nonlocal started
@@ -165,8 +171,8 @@ def app(cfg: DictConfig) -> dict:
         _save_snapshot(out, cfg)
         run_log.release()
 
-    if not _holds_a_run(out):
-        start()
+    if fresh and hc.mode != RunMode.RUN:
+        start()  # a sweep job's directory is the job's own from the start: any failure leaves error.json there
     try:
         _pin_gpus(hc)
         summary = experiment.run(cfg, out, on_start=None if started else start)
@@ -174,9 +180,13 @@ def app(cfg: DictConfig) -> dict:
         # A config error of a single run is printed once, by main; in a sweep the launcher runs the other jobs
         # on (Hydra raises the first failure once all have run), and errors are logged here too.
         to_main = isinstance(e, ConfigError) and hc.mode == RunMode.RUN
+        if fresh and not started and not to_main:
+            start()  # a crash before the run started (not a refusal) is still the job's failure: error.json
         if started:
             _record_failure(out, e, quiet=to_main)
         if to_main:
+            if not started:  # refused before it started (the plan, the run store): no trace of this command
+                run_log.remove_made_dirs(out)
             raise _Refused(e) from None
         raise
     return summary
@@ -193,11 +203,62 @@ def _config_groups() -> set[str]:
     return {p.name for p in conf_dir().iterdir() if p.is_dir() and p.name not in ("hydra", "__pycache__")}
 
 
+def _controller_keys(spec) -> list[str]:
+    """The keys of a registered controller's node (``kmfjax.app.schema.controller_schema``)."""
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(schema.controller_schema(spec))]
+
+
+def controller_key_problem(key: str, controller: str, keys) -> str:
+    """The one-line error for ``controller.<x>``, a key that ``controller`` (with node keys ``keys``) does not have:
+    the nearest of its keys, else its keys, and which other controllers have ``x``."""
+    import difflib
+
+    from kmfjax.control import registry
+
+    part = key.split(".")[1]
+    keys = sorted(keys)
+    close = difflib.get_close_matches(part, keys, n=1, cutoff=0.6)
+    others = [n for n in registry.names() if part in _controller_keys(registry.get(n))]
+    hint = f"did you mean controller.{close[0]}?" if close else f"its keys are {keys}"
+    where = f" ({part} is a key of {', '.join(others)})" if others else ""
+    return f"{key}: unknown key for controller {controller}{where}; {hint}"
+
+
+def _chosen_controller(parsed):
+    """``(option, keys)`` of the controller a command line chooses (``controller=broyden``: one option of the
+    package's ``conf/controller``, not a sweep), or ``None`` (the experiment's or the default controller, a
+    sweep over controllers, a controller of one's own: Hydra's composition checks those keys)."""
+    from hydra.core.override_parser.types import OverrideType
+
+    from kmfjax._config_paths import conf_dir
+    from kmfjax.control import registry
+
+    for o in parsed:
+        if o.key_or_group != "controller" or o.type is not OverrideType.CHANGE or o.package or o.is_sweep_override():
+            continue
+        option = o.value()
+        path = conf_dir() / "controller" / f"{option}.yaml"
+        if not isinstance(option, str) or not path.is_file():
+            return None
+        import yaml
+
+        name = (yaml.safe_load(path.read_text()) or {}).get("name", option)
+        try:
+            return option, _controller_keys(registry.get(str(name)))
+        except KeyError:
+            return None
+    return None
+
+
 def check_overrides(overrides) -> None:
     """Refuse a command-line override of a key that no schema knows, given without ``+`` (``controler.k=4``),
     with the closest known key (``kmfjax.app.schema.unknown_key``), before Hydra composes anything; Hydra's own
-    message would only suggest ``+controler.k=4``, a key nobody reads. Keys added with ``+`` are checked
-    by the plan (``kmfjax.app.plan``). Raises ``ConfigError``."""
+    message would only suggest ``+controler.k=4``, a key nobody reads. Where the command line chooses the
+    controller (``controller=broyden``), a ``controller.*`` key is checked against that controller's own keys
+    (``controller.k`` is KMF's, not Broyden's). Keys added with ``+`` are checked by the plan
+    (``kmfjax.app.plan``). Raises ``ConfigError``."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.core.override_parser.types import OverrideType
     from hydra.errors import OverrideParseException
@@ -208,19 +269,72 @@ def check_overrides(overrides) -> None:
         return  # Hydra's own message says what is wrong with the syntax
     own_groups = any(o.key_or_group == "hydra.searchpath" for o in parsed)
     groups = None
+    chosen = _chosen_controller(parsed)
     for o in parsed:
         key = o.key_or_group
         if o.type is not OverrideType.CHANGE or o.package or key == "hydra" or key.startswith(("hydra.", "hydra/")):
             continue
         if "/" in key or ("." not in key and own_groups):
             continue  # a nested group (or one from a folder of one's own): Hydra knows its options
+        if key.startswith("controller.") and chosen is not None:  # the chosen controller's own keys
+            if key.split(".")[1] not in chosen[1]:
+                raise ConfigError(controller_key_problem(key, chosen[0], chosen[1]))
+            continue
         groups = _config_groups() if groups is None else groups
         problem = schema.unknown_key(key, extra=groups)
         if problem:
             raise ConfigError(f"{key}: {problem}")
 
 
+def _missing_option(e) -> str | None:
+    """Hydra's "Could not find 'robot/nosuch'" (13 lines with the search path) as one line: the group's options
+    and the nearest one."""
+    import difflib
+
+    missing = str(getattr(e, "missing_cfg_file", None) or "")
+    if "/" not in missing or e.options is None:
+        return None
+    group, option = missing.rsplit("/", 1)
+    options = [o for o in e.options if not (group == "controller" and o.endswith("_schema"))]  # the schemas' nodes
+    close = difflib.get_close_matches(option, options, n=1, cutoff=0.6)
+    found = re.match(r"In '([^']+)':", str(e))
+    where = f" (asked for in {found.group(1)})" if found and found.group(1) not in ("config", "hydra/config") else ""
+    hint = f"did you mean {group}={close[0]}? " if close else ""
+    return f"{group}={option}: no such option of {group}{where}; {hint}the options are {', '.join(options)}"
+
+
+def _unknown_override(e) -> str | None:
+    """Hydra's "Could not override 'controller.k'. To append to your config use +controller.k=8" (and OmegaConf's
+    lines after it) as one line: the key of another controller, or the nearest key of its node."""
+    import dataclasses
+    import difflib
+
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
+    cause = e.__cause__
+    found = re.match(r"Could not override '([^']+)'", str(e))
+    if not found or not isinstance(cause, (ConfigAttributeError, ConfigKeyError)):
+        return None
+    key, node = found.group(1), getattr(cause, "object_type", None)
+    if not dataclasses.is_dataclass(node):
+        return None
+    keys = [f.name for f in dataclasses.fields(node)]
+    if key.startswith("controller.") and "name" in keys:
+        parent = getattr(cause, "parent_node", None)  # the composed node: its name is set (the schema's may not be)
+        name = parent.get("name") if isinstance(parent, DictConfig) else None
+        return controller_key_problem(key, name if name not in (None, "???") else node.__name__, keys)
+    parent, part = key.rsplit(".", 1) if "." in key else ("", key)
+    close = difflib.get_close_matches(part, keys, n=1, cutoff=0.6)
+    hint = (f"did you mean {parent + '.' if parent else ''}{close[0]}?" if close
+            else f"the keys of {parent or 'the config'} are {sorted(keys)}")
+    return f"{key}: unknown key; {hint}"
+
+
 def _print_error(e: BaseException) -> None:
+    one_line = (_missing_option(e) or _unknown_override(e)) if isinstance(e, HydraException) else None
+    if one_line:
+        print(f"kmfjax: error: {one_line}  (--verbose: the traceback)", file=sys.stderr)
+        return
     msg = str(e).strip()
     cause = e.__cause__
     if cause is not None and type(cause).__module__.startswith("omegaconf") and str(cause).strip() not in msg:
@@ -248,6 +362,8 @@ def main(argv=None) -> None:
     try:
         if not bare:
             check_overrides(hydra_command_overrides(args))
+            if not {"-m", "--multirun"} & set(args):  # a single run: note which folders Hydra is to make
+                sys.argv.append(f"++hydra.callbacks.kmfjax_run_dir._target_={run_log.__name__}.RunDirWatch")
         os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach this function, which prints them
         try:
             run()

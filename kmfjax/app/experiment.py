@@ -52,6 +52,7 @@ from omegaconf import OmegaConf
 from kmfjax.engine import compile_time
 from kmfjax.engine import program_store
 from kmfjax.app import report
+from kmfjax.app import run_log
 from kmfjax.app.cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
 from kmfjax.engine.jax_settings import arithmetic, use_compilation_cache
 from kmfjax.app.plan import Cell, Plan, TaskSettings, plan
@@ -87,16 +88,74 @@ def run(cfg, out_dir, on_start=None) -> dict:
     ``out_dir`` is refused with a ``ConfigError`` naming the holder. ``on_start``: called (no arguments)
     once the run directory has accepted this run, before the run writes anything there (not for a run
     found finished, nor for one refused); ``kmfjax.app.cli.app`` writes Hydra's snapshot then.
+
+    Called from Python, the run logs as the command line does (``kmfjax.app.run_log.for_python``): its progress
+    lines at INFO (to stderr where no logging handler is configured) and ``out_dir/kmfjax.log`` once it starts.
     """
     t0 = time.perf_counter()
-    p = plan(cfg)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with run_log.for_python(out) as log_started:
+
+        def started():
+            log_started()
+            if on_start is not None:
+                on_start()
+
+        p = plan(cfg)
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            with run_lock(out):
+                return _run(p, out, started, t0)
+        except RunLocked as e:
+            raise ConfigError(f"hydra.run.dir: {e}") from None
+
+
+class _Rows(int):
+    def __repr__(self) -> str:
+        return f"{int(self)} rows"
+
+
+def _leaves(value, path: str):
+    """``(path, value)`` of every leaf of a config value: dicts by key, a list of dicts or lists row by row
+    (``robot.dh[2].a``; the list itself as its length), a list of plain values whole."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _leaves(v, f"{path}.{k}")
+    elif isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        yield path, _Rows(len(value))
+        for i, v in enumerate(value):
+            yield from _leaves(v, f"{path}[{i}]")
+    else:
+        yield path, value
+
+
+def config_diff(old: dict, new: dict, limit: int = 8) -> str:
+    """The keys in which two flat configs (``run_store.fingerprint_config``) differ, ``key: old -> new``, down to
+    one value of a table (``robot.dh[1].a: 0.05 -> 0.2``, not both tables), the shallowest first, at most
+    ``limit`` of them."""
+    a = dict(leaf for k, v in old.items() for leaf in _leaves(v, k))
+    b = dict(leaf for k, v in new.items() for leaf in _leaves(v, k))
+    absent = "<absent>"
+    keys = sorted((k for k in set(a) | set(b) if a.get(k, absent) != b.get(k, absent)),
+                  key=lambda k: (k.count(".") + k.count("["), k))
+    shown = ", ".join(f"{k}: {a.get(k, absent)!r} -> {b.get(k, absent)!r}" for k in keys[:limit])
+    return shown + (f", ... ({len(keys) - limit} more)" if len(keys) > limit else "")
+
+
+def _another_run(out: Path, config) -> str | None:
+    """The refusal of a directory that holds a run of another config, naming only the values that differ (the run
+    store's own message shows a differing list whole, such as both DH tables); ``None`` if it is not that."""
+    from kmfjax.app.run_store import MANIFEST, fingerprint_config
+
     try:
-        with run_lock(out):
-            return _run(p, out, on_start, t0)
-    except RunLocked as e:
-        raise ConfigError(f"hydra.run.dir: {e}") from None
+        old = json.loads((out / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    digest, flat = fingerprint_config(dict(config))
+    if not isinstance(old, dict) or old.get("fingerprint") == digest:
+        return None
+    return (f"{out} holds another run (its manifest.json differs in {config_diff(old.get('config', {}), flat)}); "
+            f"use a new output directory to start this one")
 
 
 def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
@@ -106,7 +165,7 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
     try:
         store = RunStore(out, dict(p.config), len(p.cells), E, size)
     except ValueError as e:
-        raise ConfigError(f"hydra.run.dir: {e}") from None
+        raise ConfigError(f"hydra.run.dir: {_another_run(out, p.config) or e}") from None
     if store.complete:
         if is_complete(out):
             log.info("%s: already complete in %s (manifest.json); nothing to run", p.experiment, out)

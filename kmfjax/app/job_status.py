@@ -211,6 +211,9 @@ def main(argv=None) -> int:
         return 2
     counts = table["status"].value_counts()
     shown = table[table["status"] != "complete"] if args.not_complete else table
+    if shown.empty:  # --not-complete, and every job is complete
+        print(f"all {len(table)} jobs complete")
+        return 0
     cut = [e if e is None or len(e) <= args.width else e[: args.width - 3] + "..." for e in shown["error"]]
     shown = shown.assign(error=pd.Series(cut, index=shown.index, dtype=object).fillna("").astype(str))
     with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250):

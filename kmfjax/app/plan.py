@@ -22,13 +22,14 @@ from omegaconf import DictConfig, OmegaConf
 from kmfjax.control import registry
 from kmfjax.sim import robots
 from kmfjax.engine.rollout import EngineConfig, episode_devices
-from kmfjax.control.episode import check_shared_settings
+from kmfjax.control.episode import SharedSettings
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.control.registry import ControllerConfig
 from kmfjax.sim.robots import Robot
-from kmfjax.app.schema import PAPER_RESULTS, ConfigError, unknown_key
+from kmfjax.app.schema import (SCHEMA_SUFFIX, ConfigError, RunSettings, ScenarioSettings, TaskSettings, settings_of,
+                               unknown_key)
 from kmfjax.sim.targets import TASK_JOINTS
-from kmfjax.control.termination import check_confirm
+from kmfjax._config_paths import conf_dir
 
 __all__ = ["Cell", "TaskSettings", "Plan", "plan", "controller_label", "default_chunk_size", "CHUNK_SIZES"]
 
@@ -42,19 +43,6 @@ class Cell:
     sites: tuple[str, ...]
     dof: int
     task: str
-
-
-@dataclasses.dataclass(frozen=True)
-class TaskSettings:
-    """How targets are made: ``kind`` ``"random"`` (joints uniform in ``home +- q_range`` within the joint
-    limits, at least ``min_dist`` from the start, the nearest of ``candidates`` draws) or ``"named"``
-    (``names``, ``kmfjax.sim.targets.TASK_JOINTS``)."""
-
-    kind: str = "random"
-    names: tuple[str, ...] = ()
-    q_range: float = 0.6
-    min_dist: float = 0.0
-    candidates: int = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,43 +151,31 @@ def plan(cfg) -> Plan:
     Raises ``ConfigError`` naming the offending key.
     """
     _check_known_keys(cfg)
-    if int(cfg.episodes) < 1:
-        _fail("episodes", f"must be >= 1, got {cfg.episodes}")
-    # The rules of the shared settings are kmfjax.control.episode's and kmfjax.control.termination's (also asked by every
-    # built-in controller's config): their messages start with the top-level key.
-    _wrap("sigma", check_shared_settings, float(cfg.sigma), int(cfg.budget))
-    _wrap("confirm", check_confirm, int(cfg.confirm))
-    if cfg.paper is not None and cfg.paper not in PAPER_RESULTS:
-        _fail("paper", f"must be one of {list(PAPER_RESULTS)} or null, got {cfg.paper!r}")
+    config = _container(cfg)
+    # Each group's values are checked by its dataclass (kmfjax.app.schema's settings, the shared trio's
+    # kmfjax.control.episode.SharedSettings, EngineConfig, PlantConfig, the controller's config): their messages
+    # start with the key.
+    run = _wrap("run", settings_of, RunSettings, config)
+    _wrap("sigma", settings_of, SharedSettings, config)
     controller = _controller_config(cfg)
-    sc = cfg.scenario
-    if int(sc.change_step) < 0:
-        _fail("scenario.change_step", f"must be >= 0 (0: the robot is changed from the start), got {sc.change_step}")
-    if int(sc.change_step) > 0 and float(sc.link_factor) == 1.0:
-        _fail("scenario.change_step", "a mid-episode change needs scenario.link_factor != 1")
-    # engine.* is EngineConfig's fields (kmfjax.app.schema.EngineSchema, typed) less the scenario's two, plus
-    # compilation_cache and programs (process settings, kept in the plan below).
-    own = {f.name for f in dataclasses.fields(EngineConfig)}
-    settings = {k: v for k, v in _container(cfg.engine).items() if k in own}
-    if settings.get("chunk_size") is None:
-        settings["chunk_size"] = default_chunk_size()
-    engine = _wrap("engine", EngineConfig, **settings, change_step=int(sc.change_step), reset_memory=bool(sc.reset_memory))
+    scenario = _wrap("scenario", settings_of, ScenarioSettings, config["scenario"])
+    engine = _engine_config(config["engine"], scenario)
     _wrap("engine.devices", episode_devices, engine.devices)
-    plant_cfg = _wrap("plant", PlantConfig, **_container(cfg.plant))
+    plant_cfg = _wrap("plant", PlantConfig, **config["plant"])
 
-    spec = {k: v for k, v in _container(cfg.robot).items() if v is not None}
-    true_spec = _changed_spec(spec, cfg.scenario)
-    arrangements = _container(cfg.arrangements) or {"robot": list(spec.get("sites") or ["end"])}
+    spec = {k: v for k, v in config["robot"].items() if v is not None}
+    true_spec = _changed_spec(spec, scenario)
+    arrangements = {k: list(v) for k, v in run.arrangements.items()} or {"robot": list(spec.get("sites") or ["end"])}
     robots_by, models, after = {}, {}, {}
-    mid = int(cfg.scenario.change_step) > 0
+    mid = int(scenario.change_step) > 0
     for arr, sites in arrangements.items():
         if not sites:
             _fail(f"arrangements.{arr}", "needs at least one control-point site")
-        key = f"arrangements.{arr}" if cfg.arrangements else "robot.sites"
+        key = f"arrangements.{arr}" if run.arrangements else "robot.sites"
         try:
             models[arr] = _wrap(key, _robot, spec, list(sites))
         except ConfigError as e:
-            if cfg.arrangements and "has no site named" in str(e):  # an arrangement made for another robot
+            if run.arrangements and "has no site named" in str(e):  # an arrangement made for another robot
                 raise ConfigError(f"{e}; this arrangement names sites of another robot: arrangement=robot_sites "
                                   "uses the robot's own sites (robot.sites)") from None
             raise
@@ -207,46 +183,57 @@ def plan(cfg) -> Plan:
         robots_by[arr] = models[arr] if mid else changed
         if mid:
             after[arr] = changed
+    # The plant must serve every robot (its mode needs the robot's kind of actuator, ...): read from the robots'
+    # actuators and joint ranges, before anything is compiled or written (kmfjax.sim.plant.PlantConfig.check_robot).
+    for robot in {id(r): r for r in (*robots_by.values(), *after.values(), *models.values())}.values():
+        _wrap("plant", plant_cfg.check_robot, robot)
     m = next(iter(robots_by.values())).n_joints
-    dofs = list(cfg.dofs) or [m if plant_cfg.n_enabled is None else int(plant_cfg.n_enabled)]
-    key_dof = "dofs" if cfg.dofs else "plant.n_enabled"
+    dofs = list(run.dofs) or [m if plant_cfg.n_enabled is None else int(plant_cfg.n_enabled)]
+    key_dof = "dofs" if run.dofs else "plant.n_enabled"
     for d in dofs:
         if not 1 <= int(d) <= m:
             _fail(key_dof, f"enabled-joint count must be between 1 and {m} (robot {spec.get('name')!r} has {m} joints), got {d}")
 
-    t = cfg.task
-    task = TaskSettings(kind=str(t.kind), names=tuple(str(x) for x in t.names), q_range=float(t.q_range),
-                        min_dist=float(t.min_dist), candidates=int(t.candidates))
-    if t.kind == "random":
-        if not float(t.q_range) >= 0:
-            _fail("task.q_range", f"must be >= 0, got {t.q_range}")
-        if int(t.candidates) < 1:
-            _fail("task.candidates", f"must be >= 1, got {t.candidates}")
-        tasks = ["random"]
-    elif t.kind == "named":
-        tasks = list(t.names)
-        if not tasks:
-            _fail("task.names", "a named task needs at least one name")
+    task = _wrap("task", settings_of, TaskSettings, config["task"])
+    tasks = ["random"] if task.kind == "random" else list(task.names)
+    if task.kind == "named":
         for nm in tasks:
             if nm not in TASK_JOINTS:
                 _fail("task.names", f"unknown task {nm!r}; built-in tasks are {sorted(TASK_JOINTS)}")
             if len(TASK_JOINTS[nm]) != m:
                 _fail("task.names", f"task {nm!r} is defined for a {len(TASK_JOINTS[nm])}-joint robot; "
                       f"robot {spec.get('name')!r} has {m}")
-    else:
-        _fail("task.kind", f"must be 'random' or 'named', got {t.kind!r}")
 
     cells = []
     for arr, robot in robots_by.items():
         for d in dofs:
             for name in tasks:
                 cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), name))
-    return Plan(experiment=str(cfg.experiment), scenario=str(cfg.scenario.name), seed=int(cfg.seed),
-                episodes=int(cfg.episodes), controller=controller, label=controller_label(cfg), plant=plant_cfg,
+    return Plan(experiment=str(run.experiment), scenario=str(scenario.name), seed=int(run.seed),
+                episodes=int(run.episodes), controller=controller, label=controller_label(cfg), plant=plant_cfg,
                 engine=engine, task=task, robots=robots_by, models=models, after=after, cells=tuple(cells),
-                paper=None if cfg.paper is None else str(cfg.paper), progress=bool(cfg.progress),
-                compilation_cache=cfg.engine.get("compilation_cache"), programs=bool(cfg.engine.get("programs", True)),
-                config=_container(cfg))
+                paper=None if run.paper is None else str(run.paper), progress=bool(run.progress),
+                compilation_cache=config["engine"]["compilation_cache"], programs=bool(config["engine"]["programs"]),
+                config=config)
+
+
+def _engine_config(node: dict, scenario: ScenarioSettings) -> EngineConfig:
+    """``EngineConfig`` from ``engine.*`` (its fields, ``kmfjax.app.schema.EngineSchema``, less the scenario's two;
+    ``compilation_cache`` and ``programs`` are process settings, kept in the plan) and the scenario's
+    ``change_step`` and ``reset_memory``, which EngineConfig checks: their messages name the scenario's keys."""
+    own = {f.name for f in dataclasses.fields(EngineConfig)}
+    settings = {k: v for k, v in node.items() if k in own}
+    if settings.get("chunk_size") is None:
+        settings["chunk_size"] = default_chunk_size()
+    try:
+        return _wrap("engine", EngineConfig, **settings, change_step=int(scenario.change_step),
+                     reset_memory=bool(scenario.reset_memory))
+    except ConfigError as e:
+        msg = str(e)
+        for k in ("change_step", "reset_memory"):
+            if msg.startswith(f"engine.{k}"):
+                raise ConfigError(f"scenario.{msg[len('engine.'):]}") from None
+        raise
 
 
 def _hashable(value):
@@ -260,6 +247,11 @@ def _controller_config(cfg):
     controllers' schemas already refuse it when Hydra composes; a controller of one's own is checked here)."""
     if cfg.controller is None:
         _fail("controller", "no controller chosen: controller=<name> (one of the files in conf/controller)")
+    if isinstance(cfg.controller, DictConfig) and OmegaConf.is_missing(cfg.controller, "name"):
+        # a schema chosen as the controller (controller=kmf_schema): schema.controller_schema leaves name MISSING
+        options = sorted(p.stem for p in (conf_dir() / "controller").glob("*.yaml"))
+        _fail("controller", f"controller=<name>{SCHEMA_SUFFIX} is a schema (the keys and types a controller's YAML "
+                            f"starts from), not a controller; choose one of conf/controller: {', '.join(options)}")
     c = _container(cfg.controller)
     name = c.pop("name", None)
     c.pop("label", None)
@@ -293,13 +285,12 @@ def controller_label(cfg) -> str:
     return str(cfg.controller.get("label") or cfg.controller.name)
 
 
-def _changed_spec(spec: dict, scenario) -> dict:
-    """The true robot of a ``link_change`` scenario: DH row ``scenario.link`` with ``a`` and ``d`` scaled."""
+def _changed_spec(spec: dict, scenario: ScenarioSettings) -> dict:
+    """The true robot of a ``link_change`` scenario: DH row ``scenario.link`` with ``a`` and ``d`` scaled
+    (``scenario.link_factor``, checked by ``ScenarioSettings``)."""
     factor = float(scenario.link_factor)
     if factor == 1.0:
         return spec
-    if not factor > 0:
-        _fail("scenario.link_factor", f"must be > 0, got {factor}")
     if "dh" not in spec:
         _fail("scenario.link_factor", f"changes a DH row; robot {spec.get('name')!r} has no 'dh' table")
     rows = [dict(r) for r in spec["dh"]]

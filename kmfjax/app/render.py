@@ -49,8 +49,9 @@ def _episode(run_dir: Path, episode: int, cell: int):
     eps = pd.read_parquet(episodes_file)
     row = eps[(eps["episode"] == episode) & (eps["cell"] == cell)]
     if row.empty:
-        raise ValueError(f"{run_dir}: no episode {episode} in cell {cell} (episodes 0..{eps['episode'].max()}, "
-                         f"cells {sorted(eps['cell'].unique())})")
+        cells = sorted(int(c) for c in eps["cell"].unique())  # plain ints in the message, not np.int64(0)
+        raise ValueError(f"{run_dir}: no episode {episode} in cell {cell} (episodes 0..{int(eps['episode'].max())}, "
+                         f"cells {', '.join(map(str, cells))})")
     row = row.iloc[0]
     st = pd.read_parquet(steps_file, filters=[("episode", "==", episode), ("cell", "==", cell)])
     from omegaconf import OmegaConf

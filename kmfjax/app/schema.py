@@ -24,41 +24,133 @@ Layout of a composed config (``cfg``)::
     task: TaskSchema         random targets or named tasks
     engine: EngineSchema     chunk size, traces
     paper: str | None        which paper result to print ours beside
+
+Every schema is derived from the dataclass it mirrors (``_schema_of``: its fields, types and defaults),
+so a default is written once: ``PlantSchema`` (``kmfjax.sim.plant.PlantConfig``), ``RegressionSchema``
+(``kmfjax.control.regression.RegressionConfig``), ``EngineSchema`` (``kmfjax.engine.rollout.EngineConfig``),
+the controllers' (``controller_schema``), and the three that are the app's own: ``TaskSchema``
+(``TaskSettings``), ``ScenarioSchema`` (``ScenarioSettings``) and the top-level keys of ``RunSchema``
+(``RunSettings``, and ``sigma``, ``budget``, ``confirm`` from ``kmfjax.control.episode.SharedSettings``).
+``Literal`` choices become ``str`` keys for Hydra; the dataclasses check them (``check_choices``).
+Only ``RobotSchema`` is written here: a robot spec is a mapping read by ``kmfjax.sim.robots.make``.
 """
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import types
 import typing
 from dataclasses import field
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Literal, Mapping, Optional
 
+from omegaconf import MISSING
+
+from kmfjax.control.episode import SharedSettings, check_choices, literal_choices
 from kmfjax.engine.rollout import EngineConfig
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.control.regression import RegressionConfig
 
-__all__ = [
-    "ConfigError",
-    "RobotSchema",
-    "PlantSchema",
-    "controller_schema",
-    "CONTROLLER_KEYS",
-    "RegressionSchema",
-    "TaskSchema",
-    "EngineSchema",
-    "ScenarioSchema",
-    "RunSchema",
-    "register",
-    "unknown_key",
-    "PAPER_RESULTS",
-]
-
-PAPER_RESULTS = ("table2", "table4", "robustness")
+__all__ = ["ConfigError", "TaskSettings", "ScenarioSettings", "RunSettings", "settings_of", "SCHEMA_SUFFIX", "hide_schemas",
+           "RobotSchema", "PlantSchema", "controller_schema", "CONTROLLER_KEYS", "RegressionSchema", "TaskSchema",
+           "EngineSchema", "ScenarioSchema", "RunSchema", "register", "unknown_key", "PAPER_RESULTS"]
 
 
 class ConfigError(ValueError):
     """A configuration value that is wrong for kmfjax; the message starts with the key."""
+
+
+def _choices(config, prefix: str) -> None:
+    """``check_choices`` (``kmfjax.control.episode``), its ``ValueError`` a ``ConfigError``."""
+    try:
+        check_choices(config, prefix)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSettings:
+    """How targets are made: ``kind`` ``"random"`` (joints uniform in ``home +- q_range`` within the joint
+    limits, at least ``min_dist`` from the start, the nearest of ``candidates`` draws) or ``"named"``
+    (``names``, ``kmfjax.sim.targets.TASK_JOINTS``; the plan checks them against the robot)."""
+
+    kind: Literal["random", "named"] = "random"
+    names: tuple[str, ...] = ()
+    q_range: float = 0.6
+    min_dist: float = 0.0
+    candidates: int = 16
+
+    def __post_init__(self):
+        _choices(self, "task")
+        if self.kind == "random":
+            if not float(self.q_range) >= 0:
+                raise ConfigError(f"task.q_range: must be >= 0, got {self.q_range}")
+            if int(self.candidates) < 1:
+                raise ConfigError(f"task.candidates: must be >= 1, got {self.candidates}")
+        elif not self.names:
+            raise ConfigError("task.names: a named task needs at least one name")
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioSettings:
+    """``name`` (written into the results); ``link_factor != 1`` scales DH row ``link``'s lengths
+    (``a`` and ``d``, 1-based) of the true robot, while a model-based controller keeps the original:
+    from the start (``change_step = 0``, a robot changed between episodes) or from step
+    ``change_step`` on (mid-episode; ``reset_memory`` then empties KMF's memory at the change).
+    ``change_step`` and ``reset_memory`` are ``kmfjax.engine.rollout.EngineConfig``'s, which checks them;
+    ``link`` is checked against the robot's DH rows by the plan."""
+
+    name: str = "nominal"
+    link: int = 5
+    link_factor: float = 1.0
+    change_step: int = 0
+    reset_memory: bool = False
+
+    def __post_init__(self):
+        if not float(self.link_factor) > 0:
+            raise ConfigError(f"scenario.link_factor: must be > 0, got {self.link_factor}")
+        if int(self.change_step) > 0 and float(self.link_factor) == 1.0:
+            raise ConfigError("scenario.change_step: a mid-episode change needs scenario.link_factor != 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """The run's own top-level keys (``RunSchema`` adds the shared trio and the groups): ``experiment`` (the
+    name in every result row), ``episodes`` per cell, ``seed``, ``dofs`` (enabled-joint counts, one cell
+    each; empty: ``plant.n_enabled``), ``arrangements`` (name -> control-point sites, one cell each; empty:
+    ``robot.sites``), ``progress`` (the bar) and ``paper`` (which paper result to print ours beside)."""
+
+    experiment: str = "custom"
+    episodes: int = 100
+    seed: int = 0
+    dofs: tuple[int, ...] = ()
+    arrangements: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    progress: bool = True
+    paper: Literal["table2", "table4", "robustness"] | None = None
+
+    def __post_init__(self):
+        if int(self.episodes) < 1:
+            raise ConfigError(f"episodes: must be >= 1, got {self.episodes}")
+        _choices(self, "")
+
+
+#: The paper results ``paper`` may name (``RunSettings.paper``'s choices).
+PAPER_RESULTS = tuple(c for c in literal_choices(RunSettings)["paper"] if c is not None)
+
+
+def _frozen(value):
+    """A config value as a frozen dataclass field holds it: lists as tuples, mappings as dicts of those."""
+    if isinstance(value, (list, tuple)):
+        return tuple(_frozen(v) for v in value)
+    if isinstance(value, collections.abc.Mapping):
+        return {k: _frozen(v) for k, v in value.items()}
+    return value
+
+
+def settings_of(cls, node: Mapping):
+    """``cls`` (one of this module's settings dataclasses) from a plain mapping of the config (lists as tuples);
+    keys of ``node`` that ``cls`` has not are left out (``RunSettings`` from the whole run config)."""
+    return cls(**{f.name: _frozen(node[f.name]) for f in dataclasses.fields(cls) if f.name in node})
 
 
 @dataclasses.dataclass
@@ -87,7 +179,8 @@ class RobotSchema:
 
 
 def _omegaconf_type(tp):
-    """A type OmegaConf accepts for ``tp`` (``Literal`` -> ``str``, ``X | None`` -> ``Optional[X]``, tuples -> lists)."""
+    """A type OmegaConf accepts for ``tp`` (``Literal`` -> ``str``, ``X | None`` -> ``Optional[X]``, tuples -> lists,
+    mappings -> dicts)."""
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin is typing.Literal:
@@ -97,21 +190,45 @@ def _omegaconf_type(tp):
         return Optional[_omegaconf_type(inner[0])] if len(inner) == 1 else Any
     if origin in (tuple, list):
         return List[_omegaconf_type(args[0]) if args else Any]
+    if origin in (dict, collections.abc.Mapping):
+        return Dict[_omegaconf_type(args[0]), _omegaconf_type(args[1])] if args else Dict[str, Any]
     return tp
 
 
-def _schema_of(cls, name: str, drop=(), extra=()):
-    """A structured-config dataclass with ``cls``'s fields, types and defaults (one source of truth)."""
+def _plain(value):
+    """A dataclass default as YAML holds it: tuples as lists, mappings as dicts."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, collections.abc.Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _fields_of(cls, drop=()) -> list:
+    """``make_dataclass`` entries for ``cls``'s fields less ``drop``: OmegaConf's types and ``cls``'s defaults."""
     hints = typing.get_type_hints(cls)
-    defaults = cls()
-    fields = list(extra)
+    instance = cls()
+    out = []
     for f in dataclasses.fields(cls):
         if f.name in drop:
             continue
-        value = getattr(defaults, f.name)
-        value = list(value) if isinstance(value, tuple) else value
-        fields.append((f.name, _omegaconf_type(hints[f.name]), field(default=value)))
-    return dataclasses.make_dataclass(name, fields)
+        value = _plain(getattr(instance, f.name))
+        default = (field(default_factory=lambda v=value: _plain(v)) if isinstance(value, (list, dict))
+                   else field(default=value))
+        out.append((f.name, _omegaconf_type(hints[f.name]), default))
+    return out
+
+
+def _make_schema(name: str, fields: list, doc: str | None = None) -> type:
+    schema = dataclasses.make_dataclass(name, fields)
+    schema.__module__, schema.__doc__ = __name__, doc  # pickled by reference where it is a module attribute
+    return schema
+
+
+def _schema_of(cls, name: str, drop=(), extra=()):
+    """A structured-config dataclass with ``cls``'s fields, types and defaults (one source of truth);
+    ``extra`` entries first."""
+    return _make_schema(name, [*extra, *_fields_of(cls, drop)], cls.__doc__)
 
 
 #: ``kmfjax.sim.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
@@ -131,24 +248,35 @@ def controller_schema(spec) -> type:
     from kmfjax.control.registry import SHARED
 
     title = "".join(part.capitalize() for part in spec.name.split("_"))
+    # ``name`` is left MISSING: every controller YAML sets it, so ``controller=<name>_schema`` (the schema chosen
+    # as if it were a controller) is refused by the plan (``kmfjax.app.plan``) instead of running.
     return _schema_of(spec.config, f"{title}ControllerSchema", drop=SHARED + tuple(spec.groups),
-                      extra=[("name", str, field(default=spec.name)), ("label", Optional[str], field(default=None)),
+                      extra=[("name", str, field(default=MISSING)), ("label", Optional[str], field(default=None)),
                              ("module", Optional[str], field(default=None))])
+
+
+#: The ConfigStore names of the controllers' schemas end with this (``controller/kmf_schema``).
+SCHEMA_SUFFIX = "_schema"
+
+
+def hide_schemas(config_groups: str) -> str:
+    """Hydra's list of config groups (the help's ``$APP_CONFIG_GROUPS``: lines ``group: a, b, c``) without the
+    controllers' schemas (``kmf_schema``, ...): they are what a controller YAML starts from, not controllers."""
+    lines = []
+    for line in config_groups.split("\n"):
+        group, sep, options = line.partition(": ")
+        if sep and group == "controller":
+            line = group + sep + ", ".join(o for o in options.split(", ") if not o.endswith(SCHEMA_SUFFIX))
+        lines.append(line)
+    return "\n".join(lines)
 
 
 #: ``kmfjax.control.regression.RegressionConfig``.
 RegressionSchema = _schema_of(RegressionConfig, "RegressionSchema")
 
 
-@dataclasses.dataclass
-class TaskSchema:
-    """Targets: ``kind="random"`` (joints uniform in ``+-q_range``) or ``"named"`` (``names``)."""
-
-    kind: str = "random"
-    names: List[str] = field(default_factory=list)
-    q_range: float = 0.6
-    min_dist: float = 0.0
-    candidates: int = 16
+#: ``TaskSettings``: random targets or named tasks.
+TaskSchema = _schema_of(TaskSettings, "TaskSchema")
 
 
 #: ``kmfjax.engine.rollout.EngineConfig`` (less ``change_step`` and ``reset_memory``, which come from the
@@ -170,41 +298,27 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmf
     (``kmfjax.engine.program_store``), so that a warm start does not trace them either (``false``: off)."""
 
 
-@dataclasses.dataclass
-class ScenarioSchema:
-    """``name`` (written into the results); ``link_factor != 1`` scales DH row ``link``'s lengths
-    (``a`` and ``d``, 1-based) of the true robot, while a model-based controller keeps the original:
-    from the start (``change_step = 0``, a robot changed between episodes) or from step
-    ``change_step`` on (mid-episode; ``reset_memory`` then empties KMF's memory at the change)."""
-
-    name: str = "nominal"
-    link: int = 5
-    link_factor: float = 1.0
-    change_step: int = 0
-    reset_memory: bool = False
+#: ``ScenarioSettings``.
+ScenarioSchema = _schema_of(ScenarioSettings, "ScenarioSchema")
 
 
-@dataclasses.dataclass
-class RunSchema:
-    experiment: str = "custom"
-    episodes: int = 100
-    seed: int = 0
-    sigma: float = 0.03
-    budget: int = 150
-    confirm: int = 3
-    dofs: List[int] = field(default_factory=list)
-    arrangements: Dict[str, List[str]] = field(default_factory=dict)
-    progress: bool = True
-    paper: Optional[str] = None
-    robot: RobotSchema = field(default_factory=RobotSchema)
-    plant: PlantSchema = field(default_factory=PlantSchema)
-    # Each controller option brings its own schema (``controller_schema``); a controller of one's own
-    # may come without one (its keys are checked by ``kmfjax.app.experiment.plan`` against its config).
-    controller: Any = None
-    regression: RegressionSchema = field(default_factory=RegressionSchema)
-    task: TaskSchema = field(default_factory=TaskSchema)
-    engine: EngineSchema = field(default_factory=EngineSchema)
-    scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
+def _run_fields() -> list:
+    """``RunSchema``'s fields: ``RunSettings``'s with the shared trio (``SharedSettings``) after ``seed``, then
+    the groups. Each controller option brings its own schema (``controller_schema``); a controller of one's
+    own may come without one (its keys are checked by ``kmfjax.app.plan`` against its config)."""
+    own = _fields_of(RunSettings)
+    at = [f[0] for f in own].index("seed") + 1
+    groups = [("robot", RobotSchema, field(default_factory=RobotSchema)),
+              ("plant", PlantSchema, field(default_factory=PlantSchema)),
+              ("controller", Any, field(default=None)),
+              ("regression", RegressionSchema, field(default_factory=RegressionSchema)),
+              ("task", TaskSchema, field(default_factory=TaskSchema)),
+              ("engine", EngineSchema, field(default_factory=EngineSchema)),
+              ("scenario", ScenarioSchema, field(default_factory=ScenarioSchema))]
+    return [*own[:at], *_fields_of(SharedSettings), *own[at:], *groups]
+
+
+RunSchema = _make_schema("RunSchema", _run_fields(), "The composed config of a run (this module's docstring).")
 
 
 def _known_fields(node) -> list[str] | None:
@@ -255,7 +369,9 @@ _registered = False
 
 def register() -> None:
     """Store ``RunSchema`` as ``run_schema`` and every registered controller's schema as
-    ``controller/<name>_schema`` in Hydra's ConfigStore (idempotent)."""
+    ``controller/<name>_schema`` in Hydra's ConfigStore (idempotent): the controller YAMLs start from them
+    (``defaults: [<name>_schema, _self_]``); chosen as a controller, one is refused by the plan, and
+    ``hide_schemas`` leaves them out of the help's list."""
     global _registered
     if _registered:
         return
@@ -266,5 +382,5 @@ def register() -> None:
     store = ConfigStore.instance()
     store.store(name="run_schema", node=RunSchema)
     for name in registry.names():
-        store.store(group="controller", name=f"{name}_schema", node=controller_schema(registry.get(name)))
+        store.store(group="controller", name=f"{name}{SCHEMA_SUFFIX}", node=controller_schema(registry.get(name)))
     _registered = True

@@ -12,8 +12,9 @@ Prints, for the episodes of every complete run under the paths (``kmfjax.app.res
 
 ``--figures DIR`` also writes ``success.png`` (success per group with its interval), ``steps.png``
 (the fraction of episodes at the target against the step), ``final_dist.png`` (final distances
-against ``sigma``) and, for traced runs (``engine.trace=true``), ``distance.png`` (median distance to
-the target against the step).
+against ``sigma``, drawn as a line and a bin edge, so no bin mixes hits and misses) and, for traced runs
+(``engine.trace=true``), ``distance.png`` (median distance to the target against the step); each figure is
+titled with the paths shown (the run's or the sweep's directory).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from kmfjax.app.job_status import run_overrides
 from kmfjax.analysis.paper import cell_stats, format_table
 from kmfjax.app.results import load
 
-__all__ = ["group_keys", "group_table", "write_figures", "main", "FIGURES"]
+__all__ = ["group_keys", "group_table", "write_figures", "dist_bins", "figure_title", "main", "FIGURES"]
 
 #: The figures ``--figures`` writes (``distance.png`` only for traced runs).
 FIGURES = ("success.png", "steps.png", "final_dist.png", "distance.png")
@@ -88,8 +89,40 @@ def _labelled(ep: pd.DataFrame, keys: list[str]):
         yield ", ".join(f"{k}={v}" for k, v in zip(keys, values)) or "all episodes", g
 
 
-def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, keys=None) -> list[Path]:
-    """Write the standard figures of ``ep`` (``FIGURES``) into ``out_dir``; returns their paths."""
+def figure_title(ep: pd.DataFrame) -> str:
+    """The run directory of ``ep``'s episodes, or the folder that holds all their runs (a sweep's directory)."""
+    import os
+
+    dirs = sorted({str(d) for d in ep["run_dir"].unique()}) if "run_dir" in ep else []
+    if not dirs:
+        return "kmfjax"
+    return dirs[0] if len(dirs) == 1 else os.path.commonpath(dirs)
+
+
+def dist_bins(d, sigmas, n: int = 40) -> np.ndarray:
+    """Log-spaced histogram edges over the final distances ``d`` (``sigma`` in the range too) with an edge exactly at
+    every ``sigma``: a bin holds distances below a threshold or above it, never both (``[a, b)``, as
+    ``numpy.histogram``; success is a distance below sigma)."""
+    d = np.clip(np.asarray(d, dtype=float), 1e-6, None)
+    sig = sorted({float(s) for s in sigmas if float(s) > 0})
+    lo, hi = min(d.min(), *sig), max(d.max(), *sig)
+    hi = max(hi, lo * 10)
+    width = (np.log10(hi) - np.log10(lo)) / n
+    anchor = sig[0] if sig else lo
+    k = np.arange(np.floor(np.log10(lo / anchor) / width), np.ceil(np.log10(hi / anchor) / width) + 1)
+    edges = anchor * 10.0 ** (width * k)  # k = 0: anchor itself, exactly
+    edges = np.union1d(edges, sig)
+    if edges[0] > d.min():  # rounding at the ends
+        edges = np.concatenate([[d.min()], edges])
+    if edges[-1] < d.max():
+        edges = np.concatenate([edges, [d.max()]])
+    return edges
+
+
+def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, keys=None,
+                  title: str | None = None) -> list[Path]:
+    """Write the standard figures of ``ep`` (``FIGURES``) into ``out_dir``; returns their paths. Each figure's title
+    (drawn, and the PNG's ``Title``) is ``title``, by default the run's or the sweep's directory (``figure_title``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,6 +131,7 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
     from kmfjax.analysis.stats import wilson_interval
 
     keys = group_keys(ep) if keys is None else list(keys)
+    title = figure_title(ep) if title is None else str(title)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     groups = list(_labelled(ep, keys))
@@ -113,7 +147,7 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
     ax.set_xlim(0, 1)
     ax.invert_yaxis()
     ax.set_xlabel("success (Wilson 95% interval)")
-    paths.append(_save(fig, out / "success.png"))
+    paths.append(_save(fig, out / "success.png", title))
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, g in groups:
@@ -125,20 +159,19 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
     ax.set_ylabel("fraction of episodes at the target")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=7)
-    paths.append(_save(fig, out / "steps.png"))
+    paths.append(_save(fig, out / "steps.png", title))
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    d = ep["final_dist_max"].clip(lower=1e-6)
-    bins = np.logspace(np.log10(d.min()), np.log10(max(d.max(), d.min() * 10)), 40)
+    bins = dist_bins(ep["final_dist_max"], ep["sigma"])
     for name, g in groups:
         ax.hist(g["final_dist_max"].clip(lower=1e-6), bins=bins, histtype="step", label=name)
     for sigma in sorted(set(ep["sigma"])):
         ax.axvline(sigma, color="k", ls="--", lw=1)
     ax.set_xscale("log")
-    ax.set_xlabel("final distance to the target (worst control point); dashed: sigma")
+    ax.set_xlabel("final distance to the target (worst control point); dashed: sigma, a bin edge")
     ax.set_ylabel("episodes")
     ax.legend(fontsize=7)
-    paths.append(_save(fig, out / "final_dist.png"))
+    paths.append(_save(fig, out / "final_dist.png", title))
 
     if steps is not None and len(steps):
         fig, ax = plt.subplots(figsize=(7, 4))
@@ -152,15 +185,16 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
         ax.set_xlabel("controller step")
         ax.set_ylabel("median distance to the target (worst point)")
         ax.legend(fontsize=7)
-        paths.append(_save(fig, out / "distance.png"))
+        paths.append(_save(fig, out / "distance.png", title))
     return paths
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, title: str) -> Path:
     import matplotlib.pyplot as plt
 
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, metadata={"Title": title})
     plt.close(fig)
     return path
 
@@ -226,7 +260,7 @@ def main(argv=None) -> int:
                 steps = load(args.paths, table="steps", failed="ignore")
         except FileNotFoundError:
             pass  # not traced: no distance figure
-        for path in write_figures(ep, args.figures, steps, keys):
+        for path in write_figures(ep, args.figures, steps, keys, title=" ".join(args.paths)):
             print(f"wrote {path}")
     return 0
 

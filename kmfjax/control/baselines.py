@@ -24,8 +24,8 @@ and the episode ends as KMF's does (every point within ``sigma``, or
   of the model's forward kinematics at those joints (``mjx.jac``),
   restricted to the enabled joints.
 
-The state is a ``BaselineState`` with the fields the engine reads (``phase``,
-``steps``, ``success``, ``reason``, ...), named as in ``ControllerState``.
+The state is a ``BaselineState``: the episode's ``status`` (``kmfjax.control.bookkeeping``) and the
+baselines' own arrays.
 """
 
 from __future__ import annotations
@@ -36,9 +36,12 @@ import jax
 import jax.numpy as jnp
 
 from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
-from kmfjax.dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul, sclerp
+from kmfjax.dq import dq_dist, dq_translation, qcanonical, qconj, qlog, qmul
+from kmfjax.control.bookkeeping import Status, init_status
 from kmfjax.control.registry import Controller, register
-from kmfjax.control.termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
+from kmfjax.control.stepping import intermediate_target
+from kmfjax.control.termination import Confirmation, confirm, fill_missing, init_termination, missing
+from kmfjax.control.episode import SHARED_DEFAULTS, check_choices  # _StepConfig: the shared trio's defaults, its choices
 
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyden_step", "dls_step", "broyden", "dls",
            "twist"]
@@ -48,19 +51,19 @@ __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyd
 class _StepConfig:
     """Settings both baselines share: the success criterion, the budget and the step."""
 
-    sigma: float = 0.03
-    budget: int = 150
+    sigma: float = SHARED_DEFAULTS.sigma
+    budget: int = SHARED_DEFAULTS.budget
     step_size: float = 0.08
     damping: float = 0.02
     max_joint_step: float = 0.1
-    confirm: int = 3
+    confirm: int = SHARED_DEFAULTS.confirm
 
     def __post_init__(self):
         def bad(key, msg):
             raise ValueError(f"controller.{key} {msg}")
 
         check_episode_settings(self)
-        check_confirm(self.confirm)
+        check_choices(self, "controller")
         if not self.damping >= 0:
             bad("damping", f"must be >= 0, got {self.damping}")
         if not self.max_joint_step > 0:
@@ -92,15 +95,12 @@ class DLSConfig(_StepConfig):
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class BaselineState:
-    """``J (6 n, m)`` (Broyden's estimate; unused by DLS), ``S (n, m)``, ``probe_index``, the last
-    command and poses, and the engine's bookkeeping fields (as in ``ControllerState``)."""
+    """``status`` (the episode's bookkeeping, ``kmfjax.control.bookkeeping.Status``), ``J (6 n, m)``
+    (Broyden's estimate; unused by DLS), ``S (n, m)``, ``probe_index``, the last command and poses."""
 
+    status: Status
     S: jax.Array
     J: jax.Array
-    phase: jax.Array
-    steps: jax.Array
-    explore_steps: jax.Array
-    discovery_steps: jax.Array
     probe_index: jax.Array
     last_b: jax.Array
     last_pose: jax.Array
@@ -108,8 +108,6 @@ class BaselineState:
     confirmation: Confirmation
     noise_floor: jax.Array
     confirm_frames: jax.Array
-    success: jax.Array
-    reason: jax.Array
     key: jax.Array
 
 
@@ -129,12 +127,9 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tra
     probing = isinstance(config, BroydenConfig)
     confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
     return BaselineState(
+        status=init_status(EXPLORE if probing else EXPLOIT),
         S=jnp.asarray(S, dtype),
         J=jnp.zeros((6 * n, m), dtype),
-        phase=i32(EXPLORE if probing else EXPLOIT),
-        steps=i32(0),
-        explore_steps=i32(0),
-        discovery_steps=i32(0),
         probe_index=i32(0 if probing else m),
         last_b=jnp.zeros((m,), dtype),
         last_pose=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
@@ -142,8 +137,6 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tra
         confirmation=confirmation,
         noise_floor=noise_floor,
         confirm_frames=confirm_frames,
-        success=jnp.asarray(False),
-        reason=i32(REASON_NONE),
         key=key,
     )
 
@@ -165,7 +158,7 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
     J = state.J
     y = twist(state.last_pose, obs).reshape(-1)
     s = state.last_b
-    was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.phase == EXPLORE)
+    was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.status.phase == EXPLORE)
     j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
     # times the reciprocal: what XLA makes of a division by a constant, so that the probe as data
     # (kmfjax.engine.traced) gives the same bits as the probe compiled in
@@ -190,7 +183,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     seen = ~jnp.any(missing(observation.astype(dtype)))
     obs = fill_missing(observation.astype(dtype), state.last_pose)
     targets = targets.astype(dtype)
-    finished = state.phase == DONE
+    status = state.status
     active = (jnp.sum(state.S, axis=0) > 0).astype(dtype)
     J, probing, b_probe, probe_index = learn(state, obs, active)
 
@@ -198,10 +191,9 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
                                                    state.confirm_frames, seen & ~probing)
     numerical = ~jnp.all(jnp.isfinite(J))
-    out_of_budget = state.steps >= config.budget
+    out_of_budget = status.steps >= config.budget
 
-    t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
-    inter = sclerp(obs, targets, t)
+    inter = intermediate_target(obs, targets, config.step_size, dist)
     e = twist(obs, inter).reshape(-1)
     b_move = _dls_step(jacobian(J), e, config.damping, config.max_joint_step) * active
     b = jnp.where(probing, b_probe, b_move)
@@ -213,12 +205,16 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     phase = jnp.where(stop, DONE, jnp.where(probing, EXPLORE, EXPLOIT)).astype(jnp.int32)
     reason = jnp.where(numerical, REASON_NUMERICAL, jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE))
     new = BaselineState(
+        status=Status(
+            phase=phase,
+            steps=status.steps + counted.astype(jnp.int32),
+            explore_steps=status.explore_steps + (counted & probing).astype(jnp.int32),
+            discovery_steps=status.discovery_steps,
+            success=reached & ~numerical & ~probing,
+            reason=reason.astype(jnp.int32),
+        ),
         S=state.S,
         J=J,
-        phase=phase,
-        steps=state.steps + counted.astype(jnp.int32),
-        explore_steps=state.explore_steps + (counted & probing).astype(jnp.int32),
-        discovery_steps=state.discovery_steps,
         probe_index=probe_index,
         last_b=b,
         last_pose=obs,
@@ -226,8 +222,6 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
         confirmation=confirmation,
         noise_floor=state.noise_floor,
         confirm_frames=state.confirm_frames,
-        success=reached & ~numerical & ~probing,
-        reason=reason.astype(jnp.int32),
         key=state.key,
     )
     # A hold (a point missing, or confirming success): learn nothing, count the step; out of
@@ -235,17 +229,18 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     pause = ~seen | confirming
     held = dataclasses.replace(
         state,
+        status=dataclasses.replace(
+            status,
+            phase=jnp.where(out_of_budget, DONE, status.phase).astype(jnp.int32),
+            steps=status.steps + (~out_of_budget).astype(jnp.int32),
+            reason=jnp.where(out_of_budget, REASON_BUDGET, status.reason).astype(jnp.int32),
+        ),
         confirmation=confirmation,
-        phase=jnp.where(out_of_budget, DONE, state.phase).astype(jnp.int32),
-        steps=state.steps + (~out_of_budget).astype(jnp.int32),
-        reason=jnp.where(out_of_budget, REASON_BUDGET, state.reason).astype(jnp.int32),
     )
     new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
     b = jnp.where(pause, jnp.zeros_like(b), b)
-    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
-    b = jnp.where(finished, jnp.zeros_like(b), b)
-    shown = jnp.where(pause & ~finished & ~out_of_budget, HOLD, new.phase).astype(jnp.int32)
-    return new, b, {"phase": shown, "dist": dist, "done": new.phase == DONE}
+    shown = jnp.where(pause & ~out_of_budget, HOLD, new.status.phase).astype(jnp.int32)
+    return new, b, {"phase": shown, "dist": dist}
 
 
 def _no_learning(state: BaselineState, obs, active):

@@ -1,5 +1,10 @@
 """What every controller and the engine share about an episode: phases, failure reasons and the
-validation of the settings every controller has (``sigma``, ``budget``, ``step_size``).
+validation of the settings every controller has (``sigma``, ``budget``, ``confirm``, ``step_size``).
+
+``SharedSettings`` is the one definition of the shared trio (``sigma``, ``budget``, ``confirm``: their
+types and defaults): every built-in controller's config takes its defaults from ``SHARED_DEFAULTS``,
+``kmfjax.control.registry.SHARED`` its names and the run schema (``kmfjax.app.schema``) its top-level
+keys. ``check_choices`` validates a config's ``Literal`` fields from its type hints (every config uses it).
 
 The controllers (``kmfjax.control.kmf``, ``kmfjax.control.baselines``), the engine and the result tables
 import these from here; ``kmfjax.control.kmf`` re-exports them for older code.
@@ -7,8 +12,14 @@ import these from here; ``kmfjax.control.kmf`` re-exports them for older code.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import types
+import typing
+
 __all__ = ["DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD", "PHASES", "REASON_NONE", "REASON_BUDGET",
-           "REASON_NUMERICAL", "REASON_TRACKER", "REASON_UNSETTLED", "REASONS", "check_episode_settings", "check_shared_settings"]
+           "REASON_NUMERICAL", "REASON_TRACKER", "REASON_UNSETTLED", "REASONS", "check_episode_settings", "check_shared_settings",
+           "SharedSettings", "SHARED_DEFAULTS", "literal_choices", "check_choices"]
 
 DISCOVERY, EXPLORE, EXPLOIT, DONE, HOLD = 0, 1, 2, 3, 4
 # HOLD: a frame with a control point missing (reported in traces; never a state's phase).
@@ -21,18 +32,80 @@ REASON_NONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED =
 REASONS = ("none", "budget", "numerical", "tracker", "unsettled")
 
 
-def check_shared_settings(sigma, budget) -> None:
-    """Raise ``ValueError`` naming the key unless ``sigma > 0`` and ``budget >= 1`` (the success criterion and
-    step budget every controller shares; top-level keys of a run)."""
+def check_shared_settings(sigma, budget, confirm=None) -> None:
+    """Raise ``ValueError`` naming the key unless ``sigma > 0``, ``budget >= 1`` and (where given) ``confirm >= 1``
+    (the success criterion, step budget and confirmation frames every controller shares; top-level keys of a
+    run). The rule for ``confirm`` is ``kmfjax.control.termination.check_confirm``'s."""
     if not sigma > 0:
         raise ValueError(f"sigma: (success threshold) must be > 0, got {sigma}")
     if int(budget) < 1:
         raise ValueError(f"budget: (step budget) must be >= 1, got {budget}")
+    if confirm is not None:
+        from kmfjax.control.termination import check_confirm  # JAX's module: imported only when asked
+
+        check_confirm(confirm)
 
 
 def check_episode_settings(cfg) -> None:
-    """Raise ``ValueError`` naming the key unless ``cfg.sigma > 0``, ``cfg.budget >= 1`` and ``cfg.step_size > 0``
-    (the settings every built-in controller shares)."""
-    check_shared_settings(cfg.sigma, cfg.budget)
+    """Raise ``ValueError`` naming the key unless the shared trio is valid (``check_shared_settings``: ``sigma``,
+    ``budget``, ``confirm``) and ``cfg.step_size > 0`` (the settings every built-in controller shares)."""
+    check_shared_settings(cfg.sigma, cfg.budget, cfg.confirm)
     if not cfg.step_size > 0:
         raise ValueError(f"controller.step_size must be > 0, got {cfg.step_size}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SharedSettings:
+    """The settings every controller shares, top-level keys of a run: ``sigma`` the success threshold
+    (``dq_dist``; the paper's 0.03), ``budget`` the step budget (the paper's 150) and ``confirm`` the held
+    frames whose mean pose must be within ``sigma`` for success (``kmfjax.control.termination``)."""
+
+    sigma: float = 0.03
+    budget: int = 150
+    confirm: int = 3
+
+    def __post_init__(self):
+        check_shared_settings(self.sigma, self.budget, self.confirm)
+
+
+#: The shared trio's defaults: the built-in controllers' configs take theirs from here.
+SHARED_DEFAULTS = SharedSettings()
+
+
+def _literal_args(tp) -> tuple | None:
+    """The choices of a ``Literal[...]`` hint (``Literal[...] | None``: with ``None``), else ``None``."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        return typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) == 1 and len(args) == 2 and typing.get_origin(inner[0]) is typing.Literal:
+            return (*typing.get_args(inner[0]), None)
+    return None
+
+
+@functools.lru_cache(maxsize=None)
+def literal_choices(cls: type) -> dict[str, tuple]:
+    """``{field: choices}`` for the fields of dataclass ``cls`` typed ``Literal[...]`` (or ``Literal[...] | None``,
+    whose choices then end with ``None``), read from its type hints: the one place a choice is written."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        choices = _literal_args(hints[f.name])
+        if choices is not None:
+            out[f.name] = choices
+    return out
+
+
+def check_choices(config, prefix: str) -> None:
+    """Raise ``ValueError`` unless every ``Literal`` field of the dataclass ``config`` holds one of its choices
+    (``literal_choices``), with one line naming the key and the choices:
+    ``"controller.surprise must be one of ['fixed', 'median', 'spec'], got 'x'"`` (``prefix``: ``controller``;
+    ``""``: the fields are top-level keys)."""
+    for name, choices in literal_choices(type(config)).items():
+        value = getattr(config, name)
+        if value not in choices:
+            key = f"{prefix}.{name}" if prefix else name
+            shown = [c for c in choices if c is not None]
+            raise ValueError(f"{key} must be one of {shown}{' or null' if None in choices else ''}, got {value!r}")

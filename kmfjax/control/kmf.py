@@ -57,61 +57,82 @@ import jax.numpy as jnp
 
 from kmfjax.dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
 from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
-                      REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED, REASONS, check_episode_settings)
+                      REASON_NUMERICAL, check_episode_settings)
+from kmfjax.control.bookkeeping import Status, init_status
+from kmfjax.control.stepping import intermediate_target
 from kmfjax.control.memory import Memory, init_memory, nearest, nearest_fused, push
 from kmfjax.control.registry import Controller, register
 from kmfjax.control.regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
                          robust_weights)
-from kmfjax.control.termination import Confirmation, check_confirm, confirm, fill_missing, init_termination, missing
+from kmfjax.control.termination import Confirmation, confirm, fill_missing, init_termination, missing
+from kmfjax.control.episode import SHARED_DEFAULTS, check_choices  # KMFConfig: the shared trio's defaults, its choices
 
-__all__ = ["KMFConfig", "ControllerState", "init", "step", "controller", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
+__all__ = ["KMFConfig", "KMFState", "init", "step", "controller", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
 
 @dataclasses.dataclass(frozen=True)
 class KMFConfig:
     """Controller settings (hashable: a static argument of the compiled episode).
 
-    ``sigma`` and ``budget`` are the success criterion and the step budget
-    (the paper: 0.03 and 150); ``confirm`` is the shared termination's
-    number of held frames (``kmfjax.control.termination``). The rest are the open
-    choices of docs/design.md section 3 and the mechanisms for real trackers
-    and servos of docs/real-conditions.md, with defaults chosen on training
-    targets (``seed=0``; continuum9, 3 points at links 3, 6, 9, random
-    targets with joints uniform in +-0.6 rad, budget 150) and reported on
-    test targets (``seed=1000``) in docs/real-conditions.md.
+    The defaults are those of ``controller=kmf`` (for real trackers and servos); ``controller=kmf_paper``
+    is the paper's form (``k=12``, ``capacity=64``, ``n_explore=6``, ``n_reexplore=None``,
+    ``weights="free"``, ``dither=0``, ``surprise="fixed"``, ``trust="fixed"``). The measurements
+    behind both are tabled in docs/settings.md; the mechanisms are described in
+    docs/real-conditions.md section 3 and the open choices of the paper in docs/design.md section 3.
 
-    The paper's form (``conf/controller/kmf_paper.yaml``): ``k=12``,
-    ``capacity=64``, ``n_explore=6``, ``n_reexplore=None`` (re-explore
-    ``n_explore`` steps after every discrepancy above ``discrepancy``),
-    ``weights="free"``, ``dither=0``, ``surprise="fixed"``,
-    ``trust="fixed"``. Its settings were chosen on the kinematic plant with
-    an exact tracker (``experiments/sweep_defaults.py``, 256 targets): ``k``
-    8 -> 0.69, 10 -> 0.97, 12 -> 0.99 (the paper's k = 4 cannot span 9
-    actuators); ``combine`` fused 0.99-1.00, per_actuator 0.61, mean (Eq. 26)
-    0.13, end_effector 0.02; ``tau`` 0.03 (0.02 -> 0.992, 0.1 -> 0.88);
-    ``step_size`` 0.08, ``discrepancy`` 0.02 (0.05 to 0.12 and 0.01 to 0.05
-    all gave 0.96-1.00, these the fewest steps).
-
-    The defaults were chosen on seed 0 (64 to 128 targets a scenario, CPU)
-    and each was switched back on its own on the test targets
-    (``experiments/ablation.py``, seed 1000, 200 targets; paired differences
-    in success against the defaults, in points, on nominal / tracker noise
-    2 mm and 1 degree / soft_servo / link_change_mid):
-    ``weights="free"`` 0 / -1 / **-95** (27 episodes ``numerical``) / 0;
-    ``n_explore=6`` (fewer steps than joints: the least-norm model cannot
-    span them) -92.5 / -93.5 / -92 / -93.5; ``trust="fixed"`` 0 / -2 / **-65** / 0;
-    ``k=12, capacity=64`` 0 / -4 / -11 / 0; ``confirm=1`` 0 / **-18.5** /
-    **-38.5** / 0; ``n_reexplore=12`` (re-explore after a surprise) 0 / 0 /
-    **-94.5** / 0, and 12 more steps on the nominal task; ``dither=0`` 0 /
-    -0.5 / +1 / 0 and ``robust="huber"`` 0 / +0.5 / +2 / 0, neither
-    distinguishable from 0 (the dither is kept, Huber is an option). Details
-    and intervals: docs/real-conditions.md. With ``k=16`` of ``capacity=80``
-    and 10 command iterations a step costs no more than the paper's form
-    (``experiments/bench.py --controllers kmf,kmf_paper``).
+    Attributes:
+      sigma, budget, confirm: the shared settings (top-level keys of a run): success when every
+        point is within ``sigma`` (``dq_dist``) of its target; at most ``budget`` commands
+        (discovery excluded); ``confirm`` held frames to confirm success with a noisy tracker or
+        servos that settle (``kmfjax.control.termination``).
+      k: neighbours taken from the memory for each regression (Eqs. 22-23).
+      capacity: observations the memory holds (a ring buffer; the oldest is overwritten).
+      step_size: how far one step aims, in ``dq_dist``: the intermediate target is
+        ``sclerp(q_i, d_f, min(1, step_size / dq_dist(q_i, d_f)))``.
+      interpolation: that intermediate target along the screw (``"screw"``, kmfjax's ``sclerp``) or
+        with the rotation slerped and the position on the straight line (``"decoupled"``).
+      tau: exploration amplitude: an exploration command is uniform in ``[-tau, tau]`` (rad) on
+        the actuators that move a point.
+      n_explore: exploration steps at the start; ``None``: the actuators that move some point plus
+        ``EXPLORE_MARGIN`` (so the random commands span every joint that matters).
+      n_reexplore: exploration steps after a discrepancy (a surprise); ``None``: ``n_explore``; 0:
+        none (the surprise is then only reported in the traces).
+      discrepancy: the discrepancy threshold of the ``"fixed"`` rule, and the floor of the others.
+      surprise: the discrepancy test's threshold (``_surprise_threshold``): ``"fixed"``
+        (``discrepancy``), ``"spec"`` (grows with the tracker's specified noise and the
+        prediction's noise gain) or ``"median"`` (grows with the median of the recent errors).
+      surprise_window, surprise_factor: the ``"median"`` rule's number of recent errors kept, and
+        the factor on the noise scale of ``"spec"`` and ``"median"``.
+      combine: how the points' proposals make one command: ``"mean"`` (Eq. 26, weighted by
+        ``h_weights``, default all ones), ``"per_actuator"`` (each actuator the mean over the points
+        it moves), ``"end_effector"`` (the last point's alone) or ``"fused"`` (Eq. 29: one
+        regression for all points over a shared neighbour set).
+      h_weights: ``eta`` of Eq. 26 for ``combine="mean"``, one per control point.
+      weights: ``"free"`` (the paper's: weights in the regression's box, ``b = A^T w``) or
+        ``"least_norm"`` (the regression runs over commands ``b``, with the weights the least-norm
+        ones whose actuation is ``b``, each entry of ``b`` bounded by the trust radius; needs
+        ``combine="fused"``; ``kmfjax.control.regression.dqreg_command``).
+      lift_ridge: the ridge (relative) of that least-norm lift ``W = A (A^T A + lambda I)^-1``.
+      robust: ``"none"`` or ``"huber"`` (Huber weights of the neighbours, by iteratively
+        reweighted least squares; needs ``weights="least_norm"``).
+      dither: amplitude (rad) of a uniform random offset added to every exploitation command (with
+        its least-norm weights, so the prediction is that of the command sent).
+      trust: the least-norm command's per-joint bound: ``"fixed"`` (``max_joint_step``) or
+        ``"adaptive"`` (multiplied by ``trust_shrink`` after an exploitation step that made the
+        summed distance worse by more than ``trust_margin`` times its tracker noise, by
+        ``trust_grow`` after one that did not, kept in ``[trust_min, max_joint_step]``).
+      max_joint_step: the largest, and the starting, trust radius (rad per joint).
+      discovery: how the actuator assignment ``S`` is known: ``"oracle"`` (given by the caller,
+        from the simulator) or ``"probe"`` (each actuator moved by ``+probe`` and back, ``2 m``
+        steps beyond the budget; a point is assigned the actuator when it moved by more than
+        ``probe_threshold`` in ``dq_dist``, Eq. 17).
+      probe, probe_threshold: that probe's amplitude (rad) and threshold.
+      regression: the regression solver's settings (``RegressionConfig``, the ``regression``
+        config group).
     """
 
     k: int = 16
-    sigma: float = 0.03
-    budget: int = 150
+    sigma: float = SHARED_DEFAULTS.sigma
+    budget: int = SHARED_DEFAULTS.budget
     step_size: float = 0.08
     tau: float = 0.03
     n_explore: int | None = None
@@ -129,7 +150,7 @@ class KMFConfig:
     max_joint_step: float = 0.1
     lift_ridge: float = 1e-3
     dither: float = 0.01
-    confirm: int = 3
+    confirm: int = SHARED_DEFAULTS.confirm
     surprise: Literal["fixed", "median", "spec"] = "spec"
     surprise_window: int = 16
     surprise_factor: float = 4.0
@@ -151,7 +172,7 @@ class KMFConfig:
         if int(self.k) > int(self.capacity):
             bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
         check_episode_settings(self)
-        check_confirm(self.confirm)
+        check_choices(self, "controller")
         if not self.tau >= 0:
             bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
         if self.n_explore is not None and int(self.n_explore) < 0:
@@ -159,16 +180,8 @@ class KMFConfig:
                              f"got {self.n_explore}")
         if self.n_reexplore is not None and int(self.n_reexplore) < 0:
             bad("n_reexplore", f"must be >= 0 (or null: n_explore), got {self.n_reexplore}")
-        if self.combine not in ("mean", "per_actuator", "end_effector", "fused"):
-            bad("combine", f"must be 'mean', 'per_actuator', 'end_effector' or 'fused', got {self.combine!r}")
-        if self.discovery not in ("probe", "oracle"):
-            bad("discovery", f"must be 'probe' or 'oracle', got {self.discovery!r}")
         if not self.probe > 0:
             bad("probe", f"must be > 0, got {self.probe}")
-        if self.interpolation not in ("screw", "decoupled"):
-            bad("interpolation", f"must be 'screw' or 'decoupled', got {self.interpolation!r}")
-        if self.weights not in ("free", "least_norm"):
-            bad("weights", f"must be 'free' or 'least_norm', got {self.weights!r}")
         if self.weights == "least_norm" and self.combine != "fused":
             bad("weights", f"'least_norm' needs controller.combine='fused', got {self.combine!r}")
         if not self.max_joint_step > 0:
@@ -177,18 +190,12 @@ class KMFConfig:
             bad("lift_ridge", f"must be > 0, got {self.lift_ridge}")
         if not self.dither >= 0:
             bad("dither", f"(exploitation dither amplitude) must be >= 0, got {self.dither}")
-        if self.surprise not in ("fixed", "median", "spec"):
-            bad("surprise", f"must be 'fixed', 'median' or 'spec', got {self.surprise!r}")
         if int(self.surprise_window) < 4:
             bad("surprise_window", f"must be >= 4, got {self.surprise_window}")
         if not self.surprise_factor > 0:
             bad("surprise_factor", f"must be > 0, got {self.surprise_factor}")
-        if self.robust not in ("none", "huber"):
-            bad("robust", f"must be 'none' or 'huber', got {self.robust!r}")
         if self.robust == "huber" and self.weights != "least_norm":
             bad("robust", "'huber' weighs the neighbours of the least-norm regression: it needs controller.weights='least_norm'")
-        if self.trust not in ("fixed", "adaptive"):
-            bad("trust", f"must be 'fixed' or 'adaptive', got {self.trust!r}")
         if not 0 < self.trust_shrink <= 1:
             bad("trust_shrink", f"must be in (0, 1], got {self.trust_shrink}")
         if not self.trust_grow >= 1:
@@ -201,24 +208,19 @@ class KMFConfig:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class ControllerState:
+class KMFState:
     """Everything the controller knows, as arrays (one episode).
 
-    ``S (n, m)`` actuator assignment; ``memory``; ``phase`` (``PHASES``);
-    ``steps`` (commands sent, discovery excluded), ``explore_steps``,
-    ``discovery_steps``; ``explore_left``; ``probe_index`` (discovery
-    progress, ``2 j`` or ``2 j + 1``); the last command ``last_b (m,)``, the
-    poses before it ``last_pose (n, 8)``, whether one was sent
-    (``has_last``), whether it was an exploitation step and its predicted
-    displacements ``predicted (n, 8)``; ``success``, ``reason``; ``key``.
+    ``status`` (the episode's bookkeeping, ``kmfjax.control.bookkeeping.Status``: its ``steps`` count
+    the commands sent, discovery excluded); ``S (n, m)`` actuator assignment; ``memory``;
+    ``explore_left``; ``probe_index`` (discovery progress, ``2 j`` or ``2 j + 1``); the last command
+    ``last_b (m,)``, the poses before it ``last_pose (n, 8)``, whether one was sent (``has_last``),
+    whether it was an exploitation step and its predicted displacements ``predicted (n, 8)``; ``key``.
     """
 
+    status: Status
     S: jax.Array
     memory: Memory
-    phase: jax.Array
-    steps: jax.Array
-    explore_steps: jax.Array
-    discovery_steps: jax.Array
     explore_left: jax.Array
     probe_index: jax.Array
     last_b: jax.Array
@@ -235,8 +237,6 @@ class ControllerState:
     last_total: jax.Array
     noise_floor: jax.Array
     confirm_frames: jax.Array
-    success: jax.Array
-    reason: jax.Array
     key: jax.Array
 
 
@@ -256,7 +256,7 @@ def exploration_steps(config: KMFConfig, S: jax.Array, unknown: bool = False) ->
 
 
 def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32,
-         tracker_noise=(0.0, 0.0), settles=False) -> ControllerState:
+         tracker_noise=(0.0, 0.0), settles=False) -> KMFState:
     """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``.
 
     ``tracker_noise``: the tracker's specification ``[position std (m), rotation std (rad)]`` (may be
@@ -274,13 +274,10 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     probe = config.discovery == "probe"
     confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
-    return ControllerState(
+    return KMFState(
+        status=init_status(DISCOVERY if probe else EXPLORE),
         S=S,
         memory=init_memory(config.capacity, n, m, dtype),
-        phase=i32(DISCOVERY if probe else EXPLORE),
-        steps=i32(0),
-        explore_steps=i32(0),
-        discovery_steps=i32(0),
         explore_left=exploration_steps(config, S, probe).astype(jnp.int32),
         probe_index=i32(0),
         last_b=jnp.zeros((m,), dtype),
@@ -297,13 +294,11 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         noise_floor=noise_floor,
         confirm_frames=confirm_frames,
         last_total=jnp.asarray(jnp.inf, dtype),
-        success=jnp.asarray(False),
-        reason=i32(REASON_NONE),
         key=key,
     )
 
 
-def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets: jax.Array, dither: jax.Array):
+def _exploit(config: KMFConfig, state: KMFState, obs: jax.Array, targets: jax.Array, dither: jax.Array):
     """Proposal of an exploitation step: ``(b (m,), predicted (n, 8), residual, gain (n,), idx (k,))``
     (``idx``: the memory slots of the neighbours, of the last point where each point has its own).
 
@@ -315,12 +310,10 @@ def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets:
     that of the command sent)."""
     n = obs.shape[0]
     mem = state.memory
-    dist = dq_dist(obs, targets)
-    t = jnp.minimum(1.0, config.step_size / jnp.maximum(dist, 1e-12))
     # The intermediate target: along the screw (kmfjax's sclerp), or DQ Robotics' decoupled reading
     # of the paper's ScLERP (rotation slerped, position on the straight line).
     interpolate = sclerp_decoupled if config.interpolation == "decoupled" else sclerp
-    inter = interpolate(obs, targets, t)
+    inter = intermediate_target(obs, targets, config.step_size, dq_dist(obs, targets), interpolate)
     desired = dq_rel(obs, inter)  # (n, 8)
     reg = config.regression
     S = state.S
@@ -367,7 +360,7 @@ def _exploit(config: KMFConfig, state: ControllerState, obs: jax.Array, targets:
     return b, predicted, res, gain, idx
 
 
-def _surprise_threshold(config: KMFConfig, state: ControllerState) -> jax.Array:
+def _surprise_threshold(config: KMFConfig, state: KMFState) -> jax.Array:
     """Per-point threshold ``(n,)`` of the discrepancy test.
 
     An observed displacement carries the noise of two tracked poses (scale ``sqrt(2) s``, ``s`` the
@@ -395,18 +388,19 @@ def _surprise_threshold(config: KMFConfig, state: ControllerState) -> jax.Array:
     return jnp.where(known >= max(config.surprise_window // 4, 1), scaled, jnp.inf)
 
 
-def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targets: jax.Array):
+def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: jax.Array):
     """One controller step. ``observation, targets: (n, 8)`` -> ``(state, b (m,), info)``.
 
     A point missing from ``observation`` (a NaN row: the tracker lost it) makes the frame a
     hold (``kmfjax.control.termination``): nothing is recorded, ``b = 0``, the step counts against the
     budget and the last command stays pending. ``info`` holds ``phase`` (of the command returned;
     ``HOLD`` on such a frame), ``dist (n,)`` (to the targets, before the command; the last complete
-    observation for a missing point), ``done``, and the diagnostics ``surprise (n,)`` (the
+    observation for a missing point), and the diagnostics ``surprise (n,)`` (the
     discrepancy of the last exploitation step, 0 when none was judged), ``threshold (n,)`` (its
     threshold), ``residual`` (the regression's achieved distance of this exploitation step, else
-    0), ``step_size`` and ``memory`` (observations held). A finished state returns ``b = 0`` and
-    stays unchanged.
+    0), ``step_size``, ``radius``, ``memory`` (observations held) and the neighbours' ``neighbour_age``
+    and ``neighbour_source``. What happens once the episode is finished is not this function's
+    concern: the shared step (``kmfjax.control.bookkeeping.episode_step``) freezes a ``DONE`` state.
     """
     n, m = state.S.shape
     dtype = state.S.dtype
@@ -414,15 +408,15 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
     seen = ~jnp.any(lost)
     obs = fill_missing(observation.astype(dtype), state.last_pose)
     targets = targets.astype(dtype)
-    finished = state.phase == DONE
+    status = state.status
 
     # 1. Record what the last command did.
     disp = dq_rel(state.last_pose, obs)
-    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & ~finished & seen,
-                  stamp=state.steps, source=state.last_phase)
+    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & seen,
+                  stamp=status.steps, source=state.last_phase)
 
     # Discovery bookkeeping: after a +probe on actuator j, see which points moved.
-    in_discovery = state.phase == DISCOVERY
+    in_discovery = status.phase == DISCOVERY
     j = state.probe_index // 2
     after_forward = in_discovery & state.has_last & (state.probe_index % 2 == 1)
     moved = (dq_dist(state.last_pose, obs) > config.probe_threshold).astype(dtype)  # (n,)
@@ -455,7 +449,7 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
         radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
                                                    state.confirm_frames, seen & ~in_discovery)
-    out_of_budget = state.steps >= config.budget
+    out_of_budget = status.steps >= config.budget
     stop = ~in_discovery & (reached | out_of_budget)
     # Holding while success is being confirmed, or on a frame with a point missing.
     pause = ~seen | confirming
@@ -485,13 +479,17 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
         jnp.where(numerical, REASON_NUMERICAL, REASON_BUDGET),
         REASON_NONE,
     ).astype(jnp.int32)
-    new = ControllerState(
+    new = KMFState(
+        status=Status(
+            phase=phase,
+            steps=status.steps + (sent & ~probing).astype(jnp.int32),
+            explore_steps=status.explore_steps + (sent & explore_now).astype(jnp.int32),
+            discovery_steps=status.discovery_steps + (sent & probing).astype(jnp.int32),
+            success=reached & ~numerical & ~in_discovery,
+            reason=reason,
+        ),
         S=S,
         memory=memory,
-        phase=phase,
-        steps=state.steps + (sent & ~probing).astype(jnp.int32),
-        explore_steps=state.explore_steps + (sent & explore_now).astype(jnp.int32),
-        discovery_steps=state.discovery_steps + (sent & probing).astype(jnp.int32),
         explore_left=jnp.where(sent & explore_now, explore_left - 1, explore_left).astype(jnp.int32),
         probe_index=state.probe_index + probing.astype(jnp.int32),
         last_b=b,
@@ -508,8 +506,6 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
         last_total=jnp.where(sent & exploit_now, total, jnp.inf).astype(dtype),
         noise_floor=state.noise_floor,
         confirm_frames=state.confirm_frames,
-        success=reached & ~numerical & ~in_discovery,
-        reason=reason,
         key=key,
     )
     # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
@@ -517,22 +513,21 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
     hold_stop = out_of_budget & ~in_discovery
     held = dataclasses.replace(
         state,
+        status=dataclasses.replace(
+            status,
+            phase=jnp.where(hold_stop, DONE, status.phase).astype(jnp.int32),
+            steps=status.steps + (~hold_stop & ~in_discovery).astype(jnp.int32),
+            discovery_steps=status.discovery_steps + in_discovery.astype(jnp.int32),
+            reason=jnp.where(hold_stop, REASON_BUDGET, status.reason).astype(jnp.int32),
+        ),
         confirmation=confirmation,
-        phase=jnp.where(hold_stop, DONE, state.phase).astype(jnp.int32),
-        steps=state.steps + (~hold_stop & ~in_discovery).astype(jnp.int32),
-        discovery_steps=state.discovery_steps + in_discovery.astype(jnp.int32),
-        reason=jnp.where(hold_stop, REASON_BUDGET, state.reason).astype(jnp.int32),
         key=key,
     )
     new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
     b = jnp.where(pause, jnp.zeros_like(b), b)
-    # A finished episode never changes.
-    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
-    b = jnp.where(finished, jnp.zeros_like(b), b)
     zeros = jnp.zeros((n,), dtype)
-    live = ~pause & ~finished
-    info = {"phase": jnp.where(pause & ~finished & ~hold_stop, HOLD, new.phase).astype(jnp.int32), "dist": dist,
-            "done": new.phase == DONE,
+    live = ~pause
+    info = {"phase": jnp.where(pause & ~hold_stop, HOLD, new.status.phase).astype(jnp.int32), "dist": dist,
             "surprise": jnp.where(judged & live, err, zeros),
             "threshold": jnp.where(judged & live, jnp.minimum(threshold, 1e3), zeros),
             "residual": jnp.where(live & exploit_now & ~stop, residual, 0.0).astype(dtype),
@@ -541,7 +536,7 @@ def step(config: KMFConfig, state: ControllerState, observation: jax.Array, targ
             "memory": jnp.sum(new.memory.valid.astype(jnp.int32)),
             # Where this exploitation step's neighbours came from: steps since they were recorded
             # (-1 where not an exploitation step or a slot is empty) and the kind of command.
-            "neighbour_age": jnp.where(live & exploit_now & ~stop & memory.valid[nb], state.steps - memory.stamp[nb], -1),
+            "neighbour_age": jnp.where(live & exploit_now & ~stop & memory.valid[nb], status.steps - memory.stamp[nb], -1),
             "neighbour_source": jnp.where(live & exploit_now & ~stop & memory.valid[nb], memory.source[nb], -1)}
     return new, b, info
 
@@ -551,7 +546,8 @@ def controller(config: KMFConfig) -> Controller:
 
     It sees the poses only (``needs_model`` is false); with ``discovery="probe"`` it takes ``2 m``
     discovery steps beyond the budget and ignores ``S``; at a mid-episode change with a reset it empties
-    its memory; it reports ``memory_size``, the observations in its memory at the end.
+    its memory; it reports ``memory_size``, the observations in its memory at the end, and ``S``, the
+    assignment it used (the oracle's) or found (probe discovery).
     """
     oracle = config.discovery == "oracle"
 
@@ -569,10 +565,18 @@ def controller(config: KMFConfig) -> Controller:
                                                                          state.memory, fresh))
 
     def report(state):
-        return {"memory_size": jnp.sum(state.memory.valid.astype(jnp.int32))}
+        return {"memory_size": jnp.sum(state.memory.valid.astype(jnp.int32)), "S": state.S}
 
     return Controller(init=init_fn, step=step_fn, extra_steps=(lambda m: 0 if oracle else 2 * int(m)),
-                      needs_S=oracle, needs_model=False, on_change=on_change, report=report)
+                      needs_S=oracle, needs_model=False, on_change=on_change, report=report, idle_info=idle_info)
+
+
+def idle_info(info: dict) -> dict:
+    """KMF's trace row after the episode finished: its state readings (``dist``, ``step_size``, ``radius``,
+    ``memory``) as computed, no discrepancy test, no regression, no neighbours (``-1``)."""
+    zeros = {k: jnp.zeros_like(info[k]) for k in ("surprise", "threshold", "residual")}
+    none = {k: jnp.full_like(info[k], -1) for k in ("neighbour_age", "neighbour_source")}
+    return {**info, **zeros, **none}
 
 
 register("kmf", KMFConfig, controller, groups=("regression",))

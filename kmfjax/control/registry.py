@@ -22,10 +22,14 @@ imported on the first lookup.
   ``targets (n, 8)``, ``b (m,)`` the joint increment to send; ``info`` a dict
   of per-step arrays for traces (``phase`` and ``dist (n,)`` at least).
   ``aux`` is ``None`` unless ``needs_model``; then it is an ``Aux`` with the
-  joint positions and the plant the controller believes in (the model-based
-  oracle reads them; a model-free controller structurally cannot).
+  joint positions, the plant the controller believes in and that plant's
+  task Jacobian (``jacobian(q)``; the model-based oracle reads them; a
+  model-free controller structurally cannot).
 - ``extra_steps(m) -> int``: scan steps the controller may take beyond the
-  budget (discovery or probes that do not count against it).
+  budget, steps that do not count against it (KMF with ``discovery="probe"``:
+  its ``2 m`` discovery steps; Broyden: up to ``m``, the probe turns of the
+  inactive actuators, which send no command; its probes of active actuators
+  count against the budget).
 - ``on_change(state, reset) -> state`` or ``None``: what it does at a
   mid-episode change of the robot (``scenario.change_step``) when the run
   asks for a reset (``reset``: a boolean array; KMF empties its memory).
@@ -36,8 +40,11 @@ imported on the first lookup.
 reads: ``phase`` (``kmfjax.control.episode.PHASES``; ``DONE`` ends the episode),
 ``success``, ``reason`` (``kmfjax.control.episode.REASONS``), ``steps``,
 ``explore_steps``, ``discovery_steps`` and ``S (n, m)``. Once ``phase`` is
-``DONE`` the engine stops the plant (or lets the servos settle) and ignores
-later commands.
+``DONE``, a kinematic plant is no longer advanced, while a dynamic plant keeps
+stepping (its servos settle) to the end of the scan. The engine still calls
+``step`` on a finished state and sends the ``b`` it returns to a dynamic
+plant, so a finished controller returns ``b = 0`` and its state unchanged
+(``kmf``, ``broyden`` and ``dls`` do).
 
 **A controller of one's own**::
 
@@ -61,51 +68,19 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from typing import Any, Callable, NamedTuple, Protocol
+from typing import Any, Callable
+
+from kmfjax.control.interface import Aux, Controller, ControllerConfig  # noqa: F401  (the interface, re-exported)
+from kmfjax.control.episode import SharedSettings
 
 __all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of", "SHARED"]
 
-#: Settings every controller takes from the run's top-level keys, not from ``controller.*``.
-SHARED = ("sigma", "budget", "confirm")
+#: Settings every controller takes from the run's top-level keys, not from ``controller.*``: the fields of
+#: ``kmfjax.control.episode.SharedSettings`` (``sigma``, ``budget``, ``confirm``), their one definition.
+SHARED = tuple(f.name for f in dataclasses.fields(SharedSettings))
 
 #: Modules that register the built-in controllers (imported on the first lookup).
 _BUILTIN_MODULES = ("kmfjax.control.kmf", "kmfjax.control.baselines")
-
-
-class ControllerConfig(Protocol):
-    """What every registered controller's config has (a frozen dataclass: hashable, a static argument)."""
-
-    sigma: float
-    budget: int
-    confirm: int
-
-
-class Aux(NamedTuple):
-    """What a model-based controller is given beside the poses: ``joints (m,)``, the ``model`` it believes in
-    (a ``kmfjax.sim.plant.Plant``) and ``jacobian(q) -> (6 n, m)``, that model's task Jacobian at joints
-    ``q (m,)`` (rows per point: position, then world-frame angular velocity; zero columns for joints that
-    are not enabled)."""
-
-    joints: Any
-    model: Any
-    jacobian: Callable[[Any], Any]
-
-
-def _no_extra_steps(m: int) -> int:
-    return 0
-
-
-@dataclasses.dataclass(frozen=True)
-class Controller:
-    """One controller's pure functions (see the module docstring for each signature)."""
-
-    init: Callable[..., Any]
-    step: Callable[..., tuple]
-    extra_steps: Callable[[int], int] = _no_extra_steps
-    needs_S: bool = True
-    needs_model: bool = False
-    on_change: Callable[[Any, Any], Any] | None = None
-    report: Callable[[Any], dict] | None = None
 
 
 @dataclasses.dataclass(frozen=True)

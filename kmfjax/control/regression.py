@@ -39,6 +39,7 @@ import optax
 
 from kmfjax.dq import dq_dist_sq, dq_identity, dq_rel_dqlc_jacobian, dq_translation, dqlc, qcanonical, qlog
 from kmfjax.dq._safe import as_float, safe_norm, safe_sqrt
+from kmfjax.control.episode import check_choices
 
 __all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "dqreg_command", "command_lift", "robust_weights",
            "displacement_features",
@@ -49,24 +50,11 @@ __all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "dqreg_command"
 class RegressionConfig:
     """Settings of the projected-gradient solver (hashable: a static jit argument).
 
-    Per-point defaults (Adam, learning rate 0.1, 25 iterations after a
-    Gauss-Newton warm start) come from ``experiments/bench_regression.py``: on
-    200 random problems the float32 result was within 1.1e-4 of the float64
-    SLSQP optimum in every case; a zero start still had gaps up to 3e-3 after
-    200 iterations and the linear start alone up to 7e-4 after 50.
-
-    The fused defaults (3 box-constrained Gauss-Newton steps, 60 FISTA
-    iterations per box QP, then 40 Adam iterations at learning rate 0.01)
-    replaced 3 clipped Gauss-Newton steps + 100 Adam iterations at 0.1, which
-    took 97% of an engine step (``experiments/bench.py``, batch 256, 2 CPU
-    cores: 247 ms of 254 ms). On 40 controller-like fused problems whose
-    optimum lies on the box (memories from the robot's own motion; gaps
-    against SLSQP at ``ftol=1e-12``): old gap median 6.3e-3, max 3.2e-2; new
-    median 6.1e-4, max 4.1e-3. Fewer Adam iterations (5-25) left the fused
-    result up to 4.3e-4 worse than a per-point solution applied to all
-    points on near-identity problems (``tests/test_regression.py``); 40 at
-    0.01 never. The robustness experiment (512 episodes, CPU, chunk 512):
-    old 510/512, median 30 steps, 136 s; new 509/512, median 32, 74 s.
+    Three solvers share them: the per-point regression (``dqreg``), the fused one of Eq. 29
+    (``dqreg_fused``) and the command regression of least-norm weights (``dqreg_command``). Each
+    starts from a warm start and runs a fixed number of projected optax iterations. The
+    measurements behind the defaults (gaps to SciPy's SLSQP optimum, costs in the engine step) are
+    tabled in docs/settings.md.
 
     Attributes:
       optimizer: ``"adam"`` or ``"sgd"`` (SGD with momentum).
@@ -78,20 +66,15 @@ class RegressionConfig:
       fused_iterations: PGD iterations of ``dqreg_fused`` after its start
         (its sum of distances is less smooth than a sum of squares).
       fused_learning_rate: initial step of those iterations.
-      command_iterations: PGD iterations of ``dqreg_command`` after its Gauss-Newton start (10: on
-        the robustness task, 10 and 40 gave the same success on every scenario measured, 40 at
-        1.3x the engine step's cost; ``controller.KMFConfig`` documents the numbers).
+      command_iterations: PGD iterations of ``dqreg_command`` after its Gauss-Newton start.
       w_min, w_max: the box on every weight.
       warm_start: ``"zero"`` (start at ``w = 0``), ``"linear"`` (start at
         the box-clipped linearised least-squares solution) or
         ``"gauss_newton"`` (the linear start refined by ``gn_steps``
         projected Gauss-Newton steps on the exact residual).
-      gn_steps: Gauss-Newton refinements of the ``"gauss_newton"`` start of the per-point
-        ``dqreg``. 8 (was 3): on problems with rotations up to 0.4 rad and translations of 2 cm
-        (weights in [-1, 1], half of the targets off the span), 3 steps left 1.7% of 300 problems
-        more than 1e-3 above the float64 SLSQP optimum (up to 3.7e-3, mostly targets exactly in
-        the span), 8 none (max gap 6e-4) (``experiments/bench_regression.py --angle 0.4``).
-      fused_gn_steps: the same for ``dqreg_fused`` and ``dqreg_command`` (3: the engine step's cost).
+      gn_steps: projected Gauss-Newton refinements of the ``"gauss_newton"`` start of the
+        per-point ``dqreg``.
+      fused_gn_steps: the same for ``dqreg_fused`` and ``dqreg_command`` (box-constrained steps).
       qp_iterations: FISTA iterations of the box-constrained quadratic
         subproblem of the linear start and of every Gauss-Newton step
         (``box_qp``); 0 clips the unconstrained solution to the box instead.
@@ -119,22 +102,13 @@ class RegressionConfig:
     command_iterations: int = 10
 
     def __post_init__(self):
-        if self.optimizer not in ("adam", "sgd"):
-            raise ValueError(f"regression.optimizer must be 'adam' or 'sgd', got {self.optimizer!r}")
-        if self.warm_start not in ("zero", "linear", "gauss_newton"):
-            raise ValueError(
-                f"regression.warm_start must be 'zero', 'linear' or 'gauss_newton', got {self.warm_start!r}"
-            )
+        check_choices(self, "regression")
         if not int(self.gn_steps) >= 0:
             raise ValueError(f"regression.gn_steps must be >= 0, got {self.gn_steps}")
         if not int(self.fused_gn_steps) >= 0:
             raise ValueError(f"regression.fused_gn_steps must be >= 0, got {self.fused_gn_steps}")
         if not int(self.qp_iterations) >= 0:
             raise ValueError(f"regression.qp_iterations must be >= 0, got {self.qp_iterations}")
-        if self.fused_objective not in ("sum_dist", "sum_sq"):
-            raise ValueError(
-                f"regression.fused_objective must be 'sum_dist' or 'sum_sq', got {self.fused_objective!r}"
-            )
         if not int(self.iterations) >= 1:
             raise ValueError(f"regression.iterations must be >= 1, got {self.iterations}")
         if not int(self.command_iterations) >= 1:

@@ -3,10 +3,15 @@
 ``run_episodes`` runs one controller configuration on a batch of tasks:
 
 - each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
-  actuate]`` for a fixed number of iterations (``budget`` + discovery steps
-  + 1, so the last command's result is still judged); a finished episode is
-  frozen (its plant state is not advanced and its controller state no longer
-  changes);
+  actuate]`` for a fixed number of iterations (``budget`` + the controller's
+  ``extra_steps`` + 1, so the last command's result is still judged; on a
+  dynamic plant ``SETTLE_STEPS`` more); once the controller's ``phase`` is
+  ``DONE``, a kinematic plant is no longer advanced, while a dynamic plant
+  keeps stepping to the end of the scan, its servos settling on the last
+  command, and success is judged on the settled pose; the engine still calls
+  ``step`` after ``DONE`` and sends what it returns, so a finished controller
+  returns ``b = 0`` and keeps its state (the built-in ones do, and a plant
+  that failed stops the episode where it is);
 - episodes are ``vmap``-ed and the whole chunk is ``jit``-compiled once per
   (configuration, plant, chunk size): large batches run in chunks of
   ``chunk_size`` (the last one padded), so memory stays bounded and nothing
@@ -25,6 +30,7 @@ import concurrent.futures
 import dataclasses
 import functools
 import time
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -34,10 +40,13 @@ from kmfjax.engine import program_store
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from kmfjax.sim.plant import Plant, actuate, jacobian, joint_positions, observe, reset
+from kmfjax.control.bookkeeping import episode_step
+from kmfjax.engine.inputs import check_targets, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import Aux, build, spec_of
 from kmfjax.engine.traced import numbers, structure, with_numbers
 from kmfjax.sim.targets import Task
 from kmfjax.sim.tracker import check_tracker, dropouts, noisy
+from kmfjax.control.episode import check_choices
 
 __all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
@@ -81,12 +90,11 @@ class EngineConfig:
     change_step: int = 0
     reset_memory: bool = False
     devices: int = 1
-    dtype: str = "float32"
+    dtype: Literal["float32", "float64"] = "float32"
     traced_numbers: bool = True
 
     def __post_init__(self):
-        if self.dtype not in ("float32", "float64"):
-            raise ValueError(f"engine.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        check_choices(self, "engine")
         if int(self.chunk_size) < 1:
             raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
         if int(self.devices) < 0:
@@ -94,15 +102,6 @@ class EngineConfig:
         if int(self.change_step) < 0:
             raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
         check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
-
-
-def oracle_assignment(robot, plant: Plant) -> np.ndarray:
-    """``S (n, m)`` read from the simulator: point ``i`` is moved by enabled joint ``j``.
-
-    This is what the paper did in simulation instead of the discovery phase.
-    """
-    S = robot.assignment()
-    return S * np.asarray(plant.enabled)[None, :]
 
 
 def _model_jacobian(model: Plant, q):
@@ -169,13 +168,13 @@ def episode_fn(config, trace: bool, change: bool = False):
             lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
             obs = jnp.where(lost[:, None], jnp.nan, obs)
             aux = Aux(joint_positions(pl, ps), model, functools.partial(_model_jacobian, model)) if ctrl.needs_model else None
-            cs_new, b, info = ctrl.step(cs, obs, task.targets, aux)
+            cs_new, b, info = episode_step(ctrl, cs, obs, task.targets, aux)
             # A plant that failed: the episode stops where it is (reported as numerical).
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
             b = jnp.where(fault, jnp.zeros_like(b), b)
             true_dist = dq_dist(true_obs.astype(task.targets.dtype), task.targets)
-            at_stop = jnp.where((cs_new.phase == DONE) & (cs.phase != DONE), true_dist, at_stop)
-            moving = ((cs_new.phase != DONE) | settling) & ~fault
+            at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
+            moving = ((cs_new.status.phase != DONE) | settling) & ~fault
             ps_next = actuate(pl, ps, b)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
@@ -195,22 +194,23 @@ def episode_fn(config, trace: bool, change: bool = False):
         # as it is at the end.
         final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
         truly = jnp.all(final < config.sigma)
-        reason = jnp.where(cs.phase == DONE, cs.reason, REASON_BUDGET)
+        st = cs.status
+        reason = jnp.where(st.phase == DONE, st.reason, REASON_BUDGET)
         # Stopped on "reached": wrong already at the stop (the tracker misled it), or only after the
         # servos settled.
         truly_at_stop = jnp.all(at_stop < config.sigma)
-        reason = jnp.where(cs.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
+        reason = jnp.where(st.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
                            reason)
         reason = jnp.where(fault, REASON_NUMERICAL, reason)
         res = {
-            "success": cs.success & truly & ~fault,
-            "steps": cs.steps,
-            "explore_steps": cs.explore_steps,
-            "discovery_steps": cs.discovery_steps,
+            "success": st.success & truly & ~fault,
+            "steps": st.steps,
+            "explore_steps": st.explore_steps,
+            "discovery_steps": st.discovery_steps,
             "reason": reason,
             "final_dist": final,
             "final_q": joint_positions(plant, ps),
-            "S": cs.S,
+            "S": S,  # the oracle's; a controller that finds its own reports it (KMF's probe discovery)
         }
         if ctrl.report is not None:
             res.update(ctrl.report(cs))
@@ -242,52 +242,6 @@ def episode_devices(devices: int) -> list:
     if D > len(local):
         raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
     return local[:D]
-
-
-def stack_plants(plants) -> Plant:
-    """One ``Plant`` whose arrays carry a leading episode axis: per-episode robot variants.
-
-    The plants must share structure (same robot topology, sites and mode),
-    e.g. the same DH table with different link lengths.
-    """
-    plants = list(plants)
-    if not plants:
-        raise ValueError("stack_plants needs at least one plant")
-    leaves0, treedef = jax.tree_util.tree_flatten(plants[0])
-    stacked = []
-    all_leaves = [jax.tree_util.tree_leaves(p) for p in plants]
-    if any(len(lv) != len(leaves0) for lv in all_leaves):
-        raise ValueError("stack_plants needs plants of the same structure (robot topology, sites, mode)")
-    for i, x0 in enumerate(leaves0):
-        xs = [lv[i] for lv in all_leaves]
-        if any(np.shape(x) != np.shape(x0) for x in xs):
-            raise ValueError("stack_plants needs plants of the same structure: array shapes differ")
-        stacked.append(jnp.stack(xs))
-    # MJX keeps a few collision-only bounds as static NumPy metadata (e.g. height-field
-    # radii); those are taken from the first plant.
-    return jax.tree_util.tree_unflatten(treedef, stacked)
-
-
-def check_targets(targets, atol: float = 1e-3) -> None:
-    """Raise ``ValueError`` unless every target ``(B, n, 8)`` is a finite unit DQ.
-
-    Unit: ``|real| = 1`` and ``real . dual = 0`` within ``atol``. The message
-    names the first bad episode and point.
-    """
-    t = np.asarray(targets, dtype=np.float64)
-    real, dual = t[..., :4], t[..., 4:]
-    finite = np.all(np.isfinite(t), axis=-1)
-    with np.errstate(invalid="ignore", over="ignore"):
-        norm_err = np.abs(np.linalg.norm(real, axis=-1) - 1.0)
-        orth_err = np.abs(np.sum(real * dual, axis=-1))
-    bad = ~finite | ~(norm_err <= atol) | ~(orth_err <= atol)
-    if np.any(bad):
-        i, j = (int(x) for x in np.argwhere(bad)[0])
-        what = ("is not finite" if not finite[i, j] else
-                f"is not a unit dual quaternion (|real| - 1 = {norm_err[i, j]:.2e}, real . dual = {orth_err[i, j]:.2e}, "
-                f"allowed {atol:g})")
-        raise ValueError(f"tasks.targets: the target of episode {i}, control point {j} {what}: {t[i, j].tolist()} "
-                         f"({int(bad.sum())} bad target(s) in all)")
 
 
 def run_episodes(

@@ -39,6 +39,7 @@ import numpy as np
 from kmfjax.sim._mjx import mjx
 from kmfjax.dq import dq_from_mujoco
 from kmfjax.sim.robots import Robot
+from kmfjax.control.episode import check_choices
 
 __all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "observe", "actuate", "joint_positions", "jacobian",
            "poses_at"]
@@ -75,8 +76,7 @@ class PlantConfig:
     joint_limit: float | None = None
 
     def __post_init__(self):
-        if self.mode not in ("kinematic", "dynamic", "pulse"):
-            raise ValueError(f"plant.mode must be 'kinematic', 'dynamic' or 'pulse', got {self.mode!r}")
+        check_choices(self, "plant")
         if int(self.substeps) < 1:
             raise ValueError(f"plant.substeps must be >= 1, got {self.substeps}")
         for key in ("kp", "damping", "frictionloss", "armature"):
@@ -87,6 +87,26 @@ class PlantConfig:
             raise ValueError(f"plant.joint_limit must be > 0, got {self.joint_limit}")
         if self.timestep is not None and not self.timestep > 0:
             raise ValueError(f"plant.timestep must be > 0, got {self.timestep}")
+
+    def check_robot(self, robot: Robot) -> None:
+        """Raise ``ValueError`` naming the key unless this plant can serve ``robot``: the mode needs the robot's
+        kind of actuator (``"pulse"``: torque motors, ``"dynamic"``: position servos), ``kp`` needs servos and
+        ``joint_limit`` must leave every joint a range. It reads the robot's actuators and joint ranges only
+        (no MJX model is made), so the plan asks it before anything is compiled or written."""
+        has = {"motor": "torque motors", "position": "position servos"}.get(robot.actuator, repr(robot.actuator))
+        fix = "; a DH robot is built with them by robot.actuator={}"
+        if self.mode == "pulse" and robot.actuator != "motor":
+            raise ValueError(f"plant.mode: 'pulse' (Eq. 18) needs torque motors; robot {robot.name!r} has {has}"
+                             + fix.format("motor"))
+        if self.mode == "dynamic" and robot.actuator != "position":
+            raise ValueError(f"plant.mode: 'dynamic' needs position servos; robot {robot.name!r} has {has}"
+                             + fix.format("position"))
+        if self.kp is not None and robot.actuator != "position":
+            raise ValueError(f"plant.kp: applies to position servos; robot {robot.name!r} has {has}")
+        if self.joint_limit is not None:
+            jr = np.asarray(robot.joint_range, dtype=float)
+            if np.any(np.maximum(jr[:, 0], -self.joint_limit) > np.minimum(jr[:, 1], self.joint_limit)):
+                raise ValueError(f"plant.joint_limit: {self.joint_limit} leaves no range for some joints of {robot.name!r}")
 
 
 @jax.tree_util.register_dataclass
@@ -141,9 +161,7 @@ def _configured_model(robot: Robot, config: PlantConfig) -> mujoco.MjModel:
         v = getattr(config, key)
         if v is not None:
             getattr(model, field)[:] = v
-    if config.kp is not None:
-        if robot.actuator != "position":
-            raise ValueError("plant.kp applies to position servos; this robot has torque motors")
+    if config.kp is not None:  # servos only (PlantConfig.check_robot)
         model.actuator_gainprm[:, 0] = config.kp
         model.actuator_biasprm[:, 1] = -config.kp
     return model
@@ -155,10 +173,7 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
     n_enabled = m if config.n_enabled is None else int(config.n_enabled)
     if not 1 <= n_enabled <= m:
         raise ValueError(f"plant.n_enabled must be between 1 and {m} (robot {robot.name!r} has {m} joints), got {n_enabled}")
-    if config.mode == "pulse" and robot.actuator != "motor":
-        raise ValueError("plant.mode='pulse' (Eq. 18) needs torque motors: build the robot with actuator='motor'")
-    if config.mode == "dynamic" and robot.actuator != "position":
-        raise ValueError("plant.mode='dynamic' needs position servos: build the robot with actuator='position'")
+    config.check_robot(robot)  # the one rule for which plant serves which robot (the plan asks it too)
     model = _configured_model(robot, config)
     enabled = np.zeros(m, dtype=np.float32)
     enabled[m - n_enabled:] = 1.0
@@ -166,8 +181,6 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
     if config.joint_limit is not None:
         jr[:, 0] = np.maximum(jr[:, 0], -config.joint_limit)
         jr[:, 1] = np.minimum(jr[:, 1], config.joint_limit)
-        if np.any(jr[:, 0] > jr[:, 1]):
-            raise ValueError(f"plant.joint_limit={config.joint_limit} leaves no range for some joints of {robot.name!r}")
     return Plant(
         model=_canonical_statics(mjx.put_model(model), model, config.mode),
         site_ids=jnp.asarray(robot.site_ids, dtype=jnp.int32),

@@ -17,8 +17,6 @@ A robot spec is a mapping (a YAML file, a Hydra node or a dict) with:
 from __future__ import annotations
 
 import builtins
-from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 

@@ -1,0 +1,75 @@
+"""The episode contract: the ``Status`` every controller state carries, and the one shared step.
+
+A controller decides; the episode's bookkeeping around it is written once, here, and used by the
+engine (``kmfjax.engine.rollout``) and by the online loop (``kmfjax.online``):
+
+- ``Status`` (a pytree of scalars): ``phase`` (``kmfjax.control.episode.PHASES``; ``DONE`` ends the
+  episode), ``steps`` (commands counted against the budget), ``explore_steps`` and
+  ``discovery_steps`` (of which, or beyond the budget, as the controller counts them), ``success``
+  (the controller stopped on "reached") and ``reason`` (``kmfjax.control.episode.REASONS``). A
+  controller sets them in its ``step``; the engine reads them, judges success on the true poses and
+  writes the episode's row from them.
+- ``episode_step(controller, state, observation, targets, aux)``: the controller's ``step``, then the
+  bookkeeping: the step that says ``DONE`` sends no command, and from then on the state never changes
+  and every command is zero (the plant holds its last command; a dynamic plant's servos go on settling), and the step's trace row is
+  the controller's ``idle_info`` with phase ``DONE``. So a controller of one's own that forgets about
+  finished episodes still stops when it says ``DONE``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from kmfjax.control.episode import DONE, REASON_NONE
+from kmfjax.control.interface import Controller
+
+__all__ = ["Status", "init_status", "episode_step", "default_idle_info"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Status:
+    """The episode's bookkeeping, every entry a scalar array: ``phase``, ``steps``, ``explore_steps``,
+    ``discovery_steps``, ``reason`` (int32) and ``success`` (bool)."""
+
+    phase: jax.Array
+    steps: jax.Array
+    explore_steps: jax.Array
+    discovery_steps: jax.Array
+    success: jax.Array
+    reason: jax.Array
+
+
+def init_status(phase: int) -> Status:
+    """The status before the first frame: in ``phase``, no step taken, no success, no failure."""
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    return Status(phase=i32(phase), steps=i32(0), explore_steps=i32(0), discovery_steps=i32(0),
+                  success=jnp.asarray(False), reason=i32(REASON_NONE))
+
+
+def default_idle_info(info: dict) -> dict:
+    """A finished step's trace row by default: the observed ``dist`` as computed, every other entry zero."""
+    return {k: (v if k == "dist" else jnp.zeros_like(v)) for k, v in info.items()}
+
+
+def episode_step(controller: Controller, state, observation, targets, aux=None):
+    """One frame of an episode: ``controller.step`` and the shared bookkeeping. Returns ``(state, b, info)``.
+
+    A step whose returned state is ``DONE`` sends ``b = 0``; a state already ``DONE`` stays as it is, ``b`` is
+    zero, and ``info`` is the
+    controller's ``idle_info`` (``default_idle_info`` when it has none) with ``phase`` ``DONE``;
+    ``info["done"]`` says whether the returned state is finished.
+    """
+    done = state.status.phase == DONE
+    new, b, info = controller.step(state, observation, targets, aux)
+    new = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
+    b = jnp.where(done | (new.status.phase == DONE), jnp.zeros_like(b), b)
+    info = {k: v for k, v in info.items() if k != "done"}
+    idle = (controller.idle_info or default_idle_info)(info)
+    info = {k: jnp.where(done, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}
+    info["phase"] = jnp.where(done, DONE, info["phase"]).astype(jnp.int32)
+    info["done"] = new.status.phase == DONE
+    return new, b, info
