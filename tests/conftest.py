@@ -113,6 +113,23 @@ _FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_cli", "tes
           "test_reference", "test_bench", "test_engine", "test_regression", "test_plant")
 
 
+# The tiers (README, "Two commands"; the markers are registered in pyproject.toml):
+# - unit: the modules that compile no episode program and start no subprocess, and are quick: kernels,
+#   the command regression, memory, termination, tracker, input validation, statistics, the import
+#   contract, the docs' module paths. Chosen with `--durations=0` on the 2-core CPU, under load from other
+#   runs: left out are test_dq_properties (as one xdist group it alone took 243 s), test_targets and
+#   test_robots (they compile MJX kinematics of whole robots: 45-60 s and 31-41 s).
+# - integration: every other test (episode programs, MJX plants, experiment runs, the console scripts,
+#   notebooks and launchers in subprocesses). `pytest -m "integration and not slow"`.
+# A test marked slow is never unit, so `-m unit` (which replaces addopts' `-m 'not slow'`) still leaves it out.
+UNIT_MODULES = frozenset({
+    "test_dq_oracle", "test_dq_paper", "test_dq_jacobian", "test_command_regression", "test_memory",
+    "test_termination", "test_tracker", "test_validation", "test_stats",
+    "test_compare_table", "test_compile_time", "test_layers", "test_doc_paths",
+})
+
+
+@pytest.hookimpl(tryfirst=True)  # before the mark plugin deselects by -m: the tiers are markers it reads
 def pytest_collection_modifyitems(config, items):
     def rank(item):
         mod = item.module.__name__.rsplit(".", 1)[-1]
@@ -120,9 +137,11 @@ def pytest_collection_modifyitems(config, items):
 
     items[:] = sorted(items, key=rank)  # stable: the order within a module is kept
     for item in items:
+        mod = item.module.__name__.rsplit(".", 1)[-1]
+        unit = mod in UNIT_MODULES and item.get_closest_marker("slow") is None
+        item.add_marker(pytest.mark.unit if unit else pytest.mark.integration)
         if item.get_closest_marker("xdist_group") is not None:
             continue  # the test chose its group
-        mod = item.module.__name__.rsplit(".", 1)[-1]
         group = item.nodeid if mod in _SPLIT_MODULES else _GROUPS.get(mod, mod)
         item.add_marker(pytest.mark.xdist_group(group))
 

@@ -76,7 +76,8 @@ def test_an_unknown_key_fails_with_or_without_plus_suggesting_the_key(tmp_path, 
 def test_a_key_of_another_controller_is_one_line_naming_that_controllers_keys(tmp_path, multirun):
     """``controller=broyden controller.k=8`` (no ``+``): not Hydra's five lines advising ``+controller.k=8``. A
     single run is refused before Hydra composes; a sweep over controllers by Hydra's composition, translated."""
-    chosen = ["-m", "experiment=smoke", "controller=kmf,broyden"] if multirun else ["experiment=smoke", "controller=broyden"]
+    chosen = (["-m", "experiment=smoke", "controller=kmf,broyden"] if multirun  # -m before the overrides
+              else ["experiment=smoke", "controller=broyden"])
     done = _run("kmfjax", *chosen, "controller.k=8", f"hydra.run.dir={tmp_path / 'run'}",
                 f"hydra.sweep.dir={tmp_path / 'sweep'}")
     assert done.returncode == 2, done.stderr

@@ -12,7 +12,7 @@ import pytest
 import kmfjax.dq as kd
 from dqref import near_identity_pose, random_pose, random_quat
 from kmfjax.reference import dq as ref
-from kmfjax.control.regression import _residual_and_jacobian
+from kmfjax.control.regression import residual_and_jacobian
 
 
 def _ref_rel(D, Q, w):
@@ -75,7 +75,7 @@ def test_jacobian_batches_with_vmap():
 
 
 def test_regression_residual_jacobian_through_a_lift():
-    """``_residual_and_jacobian`` with weights ``w = L u``: the chain rule ``J_w L``, point weights included."""
+    """``residual_and_jacobian`` with weights ``w = L u``: the chain rule ``J_w L``, point weights included."""
     rng = np.random.default_rng(8)
     n, k, p = 2, 5, 3
     with jax.enable_x64(True):
@@ -89,7 +89,7 @@ def test_regression_residual_jacobian_through_a_lift():
             rel = kd.dq_canonical(kd.dq_rel(D, kd.dqlc(Q, jnp.broadcast_to(L @ u, (n, k)))))
             return (jnp.sqrt(pw)[:, None] * (rel - kd.dq_identity(rel.dtype))).reshape(-1)
 
-        r, J = jax.jit(_residual_and_jacobian)(D, Q, pw, u, L)
+        r, J = jax.jit(residual_and_jacobian)(D, Q, pw, u, L)
         np.testing.assert_allclose(np.asarray(r), np.asarray(residual(u)), atol=1e-14)
         np.testing.assert_allclose(np.asarray(J), np.asarray(jax.jit(jax.jacrev(residual))(u)), atol=1e-12)
 

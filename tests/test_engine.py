@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from kmfjax.sim import robots
-from kmfjax.control.kmf import DONE, EXPLORE_MARGIN, REASONS, KMFConfig, exploration_steps
-from kmfjax.engine.rollout import EngineConfig, _compiled_chunk, oracle_assignment, run_episodes
+from kmfjax.control.episode import DONE, REASONS
+from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig, exploration_steps
+from kmfjax.engine.rollout import EngineConfig, compiled_chunk, oracle_assignment, run_episodes
 from kmfjax.engine.traced import structure
 from kmfjax.sim.plant import PlantConfig, make_plant
 from kmfjax.app.results import episodes_frame, steps_frame
@@ -70,7 +71,7 @@ def test_three_point_random_targets_and_engine_properties(three):
     robot, plant, S = three
     tasks = random_tasks(plant, jax.random.key(11), 32, -0.6, 0.6)
     key = jax.random.key(5)
-    fn = _compiled_chunk(structure(CFG), True)
+    fn = compiled_chunk(structure(CFG), True)
     before = fn._cache_size()
     res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True))
     assert fn._cache_size() - before <= 1  # four chunks, one compilation

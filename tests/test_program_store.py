@@ -39,9 +39,10 @@ ARGS = ({"a": np.arange(6.0, dtype=np.float32).reshape(2, 3), "b": np.ones((3, 4
 def store(tmp_path, monkeypatch):
     """A fresh store in ``tmp_path`` with fresh counters and no programs in memory."""
     monkeypatch.setattr(program_store, "stats", {"hit": 0, "miss": 0, "reject": 0})
-    monkeypatch.setattr(program_store, "_loaded", {})
+    program_store.forget()
     with program_store.using(tmp_path) as folder:
         yield folder
+    program_store.forget()
 
 
 def _call(static=Static()):
@@ -50,7 +51,7 @@ def _call(static=Static()):
 
 def _forget():
     """As a new process would start: nothing in memory."""
-    program_store._loaded.clear()
+    program_store.forget()
 
 
 def _same(a, b):

@@ -25,7 +25,7 @@ from kmfjax.control.baselines import BroydenConfig, DLSConfig
 from kmfjax.control.episode import SHARED_DEFAULTS, SharedSettings, check_choices, literal_choices
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.control.regression import RegressionConfig
-from kmfjax.engine.rollout import EngineConfig, _compiled_chunk
+from kmfjax.engine.rollout import EngineConfig, compiled_chunk
 from kmfjax.sim import robots
 from kmfjax.sim.plant import PlantConfig
 
@@ -185,13 +185,13 @@ def test_change_step_is_checked_once_by_the_engine_config_and_named_as_the_scena
     (["plant.kp=1000", "robot.actuator=motor"], r"^plant\.kp: applies to position servos"),
 ], ids=["pulse without motors", "dynamic without servos", "kp without servos"])
 def test_a_plant_that_cannot_serve_the_robot_is_refused_before_anything_is_written(overrides, pattern, tmp_path):
-    compiled = _compiled_chunk.cache_info().currsize
+    compiled = compiled_chunk.cache_info().currsize
     cfg = compose([*BASE, *overrides])
     with pytest.raises(ConfigError, match=pattern) as e:
         experiment.run(cfg, tmp_path / "run")
     assert "\n" not in str(e.value)
     assert not (tmp_path / "run").exists()
-    assert _compiled_chunk.cache_info().currsize == compiled
+    assert compiled_chunk.cache_info().currsize == compiled
 
 
 def test_the_plant_robot_check_reads_the_actuators():

@@ -12,7 +12,7 @@ import pytest
 from kmfjax.sim import robots
 from kmfjax.control.baselines import BroydenConfig
 from kmfjax.control.kmf import KMFConfig
-from kmfjax.engine.rollout import EngineConfig, _compiled_chunk, episode_fn, oracle_assignment, run_episodes
+from kmfjax.engine.rollout import EngineConfig, compiled_chunk, episode_fn, oracle_assignment, run_episodes
 from kmfjax.sim.plant import make_plant
 from kmfjax.control.regression import RegressionConfig
 from kmfjax.sim.targets import random_tasks
@@ -59,8 +59,8 @@ def planar():
 def test_a_sweep_of_sigma_and_one_of_tau_compile_once(planar):
     plant, tasks, S = planar
     engine = EngineConfig(chunk_size=4)
-    fn = _compiled_chunk(structure(CFG), False, False, False)
-    misses, before = _compiled_chunk.cache_info().misses, fn._cache_size()
+    fn = compiled_chunk(structure(CFG), False, False, False)
+    misses, before = compiled_chunk.cache_info().misses, fn._cache_size()
     out = {}
     for sigma in (0.01, 0.02, 0.03, 0.04):
         out[("sigma", sigma)] = run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma), jax.random.key(0),
@@ -68,7 +68,7 @@ def test_a_sweep_of_sigma_and_one_of_tau_compile_once(planar):
     for tau in (0.01, 0.02, 0.03, 0.05):
         out[("tau", tau)] = run_episodes(plant, tasks, dataclasses.replace(CFG, tau=tau), jax.random.key(0), S=S,
                                          engine=engine)
-    assert _compiled_chunk.cache_info().misses == misses  # the one structure's program, from the cache
+    assert compiled_chunk.cache_info().misses == misses  # the one structure's program, from the cache
     assert fn._cache_size() - before <= 1  # traced once (0 where an earlier test of this worker did)
     # The numbers do act: a looser sigma stops sooner, another tau explores differently.
     steps = {k: v["steps"] for k, v in out.items()}
@@ -109,7 +109,7 @@ def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeyp
         asked.append(static)
         raise Asked
 
-    monkeypatch.setattr(eng, "_compiled_chunk", record)
+    monkeypatch.setattr(eng, "compiled_chunk", record)
     for traced in (False, True):
         for sigma in (0.011, 0.012):
             with pytest.raises(Asked):

@@ -15,7 +15,7 @@ from hydra.errors import ConfigCompositionException
 from kmfjax.app import experiment
 from kmfjax.sim import robots
 from kmfjax.app.cli import compose
-from kmfjax.engine.rollout import _compiled_chunk, check_targets, oracle_assignment, run_episodes
+from kmfjax.engine.rollout import compiled_chunk, check_targets, oracle_assignment, run_episodes
 from kmfjax.sim.plant import make_plant
 from kmfjax.app.schema import ConfigError
 from kmfjax.sim.targets import joint_task, stack_tasks
@@ -53,10 +53,10 @@ CONFIG_CASES = {
 @pytest.mark.parametrize("case", list(CONFIG_CASES))
 def test_bad_config_is_refused_before_compiling(case):
     overrides, pattern = CONFIG_CASES[case]
-    compiled = _compiled_chunk.cache_info().currsize
+    compiled = compiled_chunk.cache_info().currsize
     with pytest.raises((ConfigError, ConfigCompositionException, ValueError), match=pattern):
         experiment.plan(compose([*BASE, *overrides]))
-    assert _compiled_chunk.cache_info().currsize == compiled
+    assert compiled_chunk.cache_info().currsize == compiled
 
 
 MJCF_OK = """
@@ -110,9 +110,9 @@ def planar():
 def test_bad_targets_are_refused(planar, corrupt, pattern):
     robot, plant, tasks = planar
     bad = tasks.__class__(start_q=tasks.start_q, targets=corrupt(tasks.targets), target_q=tasks.target_q)
-    compiled = _compiled_chunk.cache_info().currsize
+    compiled = compiled_chunk.cache_info().currsize
     with pytest.raises(ValueError, match=f"tasks.targets: the target of {pattern}"):
         run_episodes(plant, bad, experiment.plan(compose(BASE)).controller, jax.random.key(0),
                      S=oracle_assignment(robot, plant))
-    assert _compiled_chunk.cache_info().currsize == compiled
+    assert compiled_chunk.cache_info().currsize == compiled
     check_targets(tasks.targets)  # the uncorrupted targets pass

@@ -59,8 +59,11 @@ def release() -> None:
 
 
 def _cli_logging() -> bool:
-    """Whether the command line's (Hydra's) job logging is on: a ``RunFileHandler`` on the root logger."""
-    return any(isinstance(h, RunFileHandler) for h in logging.getLogger().handlers)
+    """Whether this is a Hydra job (the command line's ``kmfjax.app.cli.app``, or an ``@hydra.main`` of one's own),
+    whose job logging is on. Not after one: Hydra's handlers stay on the root logger when an in-process run ends."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.initialized()
 
 
 @contextlib.contextmanager

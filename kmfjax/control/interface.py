@@ -13,10 +13,10 @@ optax's ``GradientTransformation``. For one episode (the engine ``vmap``s it):
   increment to send; ``info`` a dict of per-step arrays for traces (``phase`` and ``dist (n,)`` at
   least). ``aux`` is ``None`` unless ``needs_model``; then it is an ``Aux``.
 
-The state is any pytree with a ``status`` field, a ``kmfjax.control.episode.Status`` (phase, step
+The state is any pytree with a ``status`` field, a ``kmfjax.control.bookkeeping.Status`` (phase, step
 counts, success, failure reason): the episode's bookkeeping, which the engine reads and owns. A
 ``step`` is the controller's algorithm alone: it is never called on a finished episode's behalf in
-any way that matters, because the shared step (``kmfjax.control.episode.episode_step``, used by the
+any way that matters, because the shared step (``kmfjax.control.bookkeeping.episode_step``, used by the
 engine and by ``kmfjax.online``) freezes a state whose phase is ``DONE`` and sends zero commands.
 """
 
@@ -39,7 +39,7 @@ class ControllerConfig(Protocol):
 
 
 class State(Protocol):
-    """A controller's state: any pytree with the episode's ``status`` (``kmfjax.control.episode.Status``)."""
+    """A controller's state: any pytree with the episode's ``status`` (``kmfjax.control.bookkeeping.Status``)."""
 
     status: Any
 

@@ -50,161 +50,21 @@ produced, then decides the next command:
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
 
 import jax
 import jax.numpy as jnp
 
-from kmfjax.dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
+from kmfjax.dq import dq_dist, dq_rel
 from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
-                      REASON_NUMERICAL, check_episode_settings)
+                      REASON_NUMERICAL)
 from kmfjax.control.bookkeeping import Status, init_status
-from kmfjax.control.stepping import intermediate_target
-from kmfjax.control.memory import Memory, init_memory, nearest, nearest_fused, push
+from kmfjax.control.kmf_config import EXPLORE_MARGIN, KMFConfig
+from kmfjax.control.kmf_proposal import exploit_proposal
+from kmfjax.control.memory import Memory, init_memory, push
 from kmfjax.control.registry import Controller, register
-from kmfjax.control.regression import (RegressionConfig, command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused,
-                         robust_weights)
 from kmfjax.control.termination import Confirmation, confirm, fill_missing, init_termination, missing
-from kmfjax.control.episode import SHARED_DEFAULTS, check_choices  # KMFConfig: the shared trio's defaults, its choices
 
 __all__ = ["KMFConfig", "KMFState", "init", "step", "controller", "exploration_steps", "EXPLORE_MARGIN", "PHASES", "DISCOVERY", "EXPLORE", "EXPLOIT", "DONE", "HOLD"]
-
-@dataclasses.dataclass(frozen=True)
-class KMFConfig:
-    """Controller settings (hashable: a static argument of the compiled episode).
-
-    The defaults are those of ``controller=kmf`` (for real trackers and servos); ``controller=kmf_paper``
-    is the paper's form (``k=12``, ``capacity=64``, ``n_explore=6``, ``n_reexplore=None``,
-    ``weights="free"``, ``dither=0``, ``surprise="fixed"``, ``trust="fixed"``). The measurements
-    behind both are tabled in docs/settings.md; the mechanisms are described in
-    docs/real-conditions.md section 3 and the open choices of the paper in docs/design.md section 3.
-
-    Attributes:
-      sigma, budget, confirm: the shared settings (top-level keys of a run): success when every
-        point is within ``sigma`` (``dq_dist``) of its target; at most ``budget`` commands
-        (discovery excluded); ``confirm`` held frames to confirm success with a noisy tracker or
-        servos that settle (``kmfjax.control.termination``).
-      k: neighbours taken from the memory for each regression (Eqs. 22-23).
-      capacity: observations the memory holds (a ring buffer; the oldest is overwritten).
-      step_size: how far one step aims, in ``dq_dist``: the intermediate target is
-        ``sclerp(q_i, d_f, min(1, step_size / dq_dist(q_i, d_f)))``.
-      interpolation: that intermediate target along the screw (``"screw"``, kmfjax's ``sclerp``) or
-        with the rotation slerped and the position on the straight line (``"decoupled"``).
-      tau: exploration amplitude: an exploration command is uniform in ``[-tau, tau]`` (rad) on
-        the actuators that move a point.
-      n_explore: exploration steps at the start; ``None``: the actuators that move some point plus
-        ``EXPLORE_MARGIN`` (so the random commands span every joint that matters).
-      n_reexplore: exploration steps after a discrepancy (a surprise); ``None``: ``n_explore``; 0:
-        none (the surprise is then only reported in the traces).
-      discrepancy: the discrepancy threshold of the ``"fixed"`` rule, and the floor of the others.
-      surprise: the discrepancy test's threshold (``_surprise_threshold``): ``"fixed"``
-        (``discrepancy``), ``"spec"`` (grows with the tracker's specified noise and the
-        prediction's noise gain) or ``"median"`` (grows with the median of the recent errors).
-      surprise_window, surprise_factor: the ``"median"`` rule's number of recent errors kept, and
-        the factor on the noise scale of ``"spec"`` and ``"median"``.
-      combine: how the points' proposals make one command: ``"mean"`` (Eq. 26, weighted by
-        ``h_weights``, default all ones), ``"per_actuator"`` (each actuator the mean over the points
-        it moves), ``"end_effector"`` (the last point's alone) or ``"fused"`` (Eq. 29: one
-        regression for all points over a shared neighbour set).
-      h_weights: ``eta`` of Eq. 26 for ``combine="mean"``, one per control point.
-      weights: ``"free"`` (the paper's: weights in the regression's box, ``b = A^T w``) or
-        ``"least_norm"`` (the regression runs over commands ``b``, with the weights the least-norm
-        ones whose actuation is ``b``, each entry of ``b`` bounded by the trust radius; needs
-        ``combine="fused"``; ``kmfjax.control.regression.dqreg_command``).
-      lift_ridge: the ridge (relative) of that least-norm lift ``W = A (A^T A + lambda I)^-1``.
-      robust: ``"none"`` or ``"huber"`` (Huber weights of the neighbours, by iteratively
-        reweighted least squares; needs ``weights="least_norm"``).
-      dither: amplitude (rad) of a uniform random offset added to every exploitation command (with
-        its least-norm weights, so the prediction is that of the command sent).
-      trust: the least-norm command's per-joint bound: ``"fixed"`` (``max_joint_step``) or
-        ``"adaptive"`` (multiplied by ``trust_shrink`` after an exploitation step that made the
-        summed distance worse by more than ``trust_margin`` times its tracker noise, by
-        ``trust_grow`` after one that did not, kept in ``[trust_min, max_joint_step]``).
-      max_joint_step: the largest, and the starting, trust radius (rad per joint).
-      discovery: how the actuator assignment ``S`` is known: ``"oracle"`` (given by the caller,
-        from the simulator) or ``"probe"`` (each actuator moved by ``+probe`` and back, ``2 m``
-        steps beyond the budget; a point is assigned the actuator when it moved by more than
-        ``probe_threshold`` in ``dq_dist``, Eq. 17).
-      probe, probe_threshold: that probe's amplitude (rad) and threshold.
-      regression: the regression solver's settings (``RegressionConfig``, the ``regression``
-        config group).
-    """
-
-    k: int = 16
-    sigma: float = SHARED_DEFAULTS.sigma
-    budget: int = SHARED_DEFAULTS.budget
-    step_size: float = 0.08
-    tau: float = 0.03
-    n_explore: int | None = None
-    n_reexplore: int | None = 0
-    discrepancy: float = 0.02
-    capacity: int = 80
-    combine: Literal["mean", "per_actuator", "end_effector", "fused"] = "fused"
-    h_weights: tuple[float, ...] | None = None
-    discovery: Literal["probe", "oracle"] = "oracle"
-    probe: float = 0.05
-    probe_threshold: float = 1e-4
-    regression: RegressionConfig = RegressionConfig()
-    weights: Literal["free", "least_norm"] = "least_norm"
-    interpolation: Literal["screw", "decoupled"] = "screw"
-    max_joint_step: float = 0.1
-    lift_ridge: float = 1e-3
-    dither: float = 0.01
-    confirm: int = SHARED_DEFAULTS.confirm
-    surprise: Literal["fixed", "median", "spec"] = "spec"
-    surprise_window: int = 16
-    surprise_factor: float = 4.0
-    robust: Literal["none", "huber"] = "none"
-    trust: Literal["fixed", "adaptive"] = "adaptive"
-    trust_shrink: float = 0.5
-    trust_grow: float = 1.5
-    trust_min: float = 0.01
-    trust_margin: float = 2.0
-
-    def __post_init__(self):
-        def bad(key, msg):
-            raise ValueError(f"controller.{key} {msg}")
-
-        if int(self.k) < 1:
-            bad("k", f"must be >= 1, got {self.k}")
-        if int(self.capacity) < 1:
-            bad("capacity", f"must be >= 1, got {self.capacity}")
-        if int(self.k) > int(self.capacity):
-            bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
-        check_episode_settings(self)
-        check_choices(self, "controller")
-        if not self.tau >= 0:
-            bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")
-        if self.n_explore is not None and int(self.n_explore) < 0:
-            bad("n_explore", f"must be >= 0 (or null: the actuators that move a point + {EXPLORE_MARGIN}), "
-                             f"got {self.n_explore}")
-        if self.n_reexplore is not None and int(self.n_reexplore) < 0:
-            bad("n_reexplore", f"must be >= 0 (or null: n_explore), got {self.n_reexplore}")
-        if not self.probe > 0:
-            bad("probe", f"must be > 0, got {self.probe}")
-        if self.weights == "least_norm" and self.combine != "fused":
-            bad("weights", f"'least_norm' needs controller.combine='fused', got {self.combine!r}")
-        if not self.max_joint_step > 0:
-            bad("max_joint_step", f"must be > 0, got {self.max_joint_step}")
-        if not self.lift_ridge > 0:
-            bad("lift_ridge", f"must be > 0, got {self.lift_ridge}")
-        if not self.dither >= 0:
-            bad("dither", f"(exploitation dither amplitude) must be >= 0, got {self.dither}")
-        if int(self.surprise_window) < 4:
-            bad("surprise_window", f"must be >= 4, got {self.surprise_window}")
-        if not self.surprise_factor > 0:
-            bad("surprise_factor", f"must be > 0, got {self.surprise_factor}")
-        if self.robust == "huber" and self.weights != "least_norm":
-            bad("robust", "'huber' weighs the neighbours of the least-norm regression: it needs controller.weights='least_norm'")
-        if not 0 < self.trust_shrink <= 1:
-            bad("trust_shrink", f"must be in (0, 1], got {self.trust_shrink}")
-        if not self.trust_grow >= 1:
-            bad("trust_grow", f"must be >= 1, got {self.trust_grow}")
-        if not 0 < self.trust_min <= self.max_joint_step:
-            bad("trust_min", f"must be in (0, controller.max_joint_step = {self.max_joint_step}], got {self.trust_min}")
-        if not self.trust_margin >= 0:
-            bad("trust_margin", f"must be >= 0, got {self.trust_margin}")
-
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -240,8 +100,6 @@ class KMFState:
     key: jax.Array
 
 
-#: ``n_explore=None`` explores this many steps more than there are actuators that move a point.
-EXPLORE_MARGIN = 3
 
 
 def exploration_steps(config: KMFConfig, S: jax.Array, unknown: bool = False) -> jax.Array:
@@ -296,68 +154,6 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         last_total=jnp.asarray(jnp.inf, dtype),
         key=key,
     )
-
-
-def _exploit(config: KMFConfig, state: KMFState, obs: jax.Array, targets: jax.Array, dither: jax.Array):
-    """Proposal of an exploitation step: ``(b (m,), predicted (n, 8), residual, gain (n,), idx (k,))``
-    (``idx``: the memory slots of the neighbours, of the last point where each point has its own).
-
-    ``gain = sqrt(1 + |w|^2)`` per point: how much the prediction amplifies noise in the remembered
-    displacements (independent noise of scale ``s`` in each gives a prediction error of about ``s |w|``,
-    and the observation adds ``s``).
-
-    ``dither (m,)`` is added to the command (fused: with its least-norm weights, so that the prediction is
-    that of the command sent)."""
-    n = obs.shape[0]
-    mem = state.memory
-    # The intermediate target: along the screw (kmfjax's sclerp), or DQ Robotics' decoupled reading
-    # of the paper's ScLERP (rotation slerped, position on the straight line).
-    interpolate = sclerp_decoupled if config.interpolation == "decoupled" else sclerp
-    inter = intermediate_target(obs, targets, config.step_size, dq_dist(obs, targets), interpolate)
-    desired = dq_rel(obs, inter)  # (n, 8)
-    reg = config.regression
-    S = state.S
-    if config.combine == "fused":
-        idx, mask = nearest_fused(mem, obs, config.k)
-        psi = jnp.swapaxes(mem.disp[idx], 0, 1)  # (n, k, 8)
-        A = mem.act[idx] * S[-1][None, :]  # (k, m), rows outside s_n zeroed
-        omega = None
-        if config.robust == "huber":
-            F = jnp.swapaxes(displacement_features(psi), 0, 1).reshape(psi.shape[1], -1)  # (k, 6 n)
-            omega = robust_weights(F, A, mask.astype(A.dtype), config.lift_ridge)
-        W = command_lift(A, mask, config.lift_ridge, omega) * S[-1][None, :]
-        if config.weights == "least_norm":
-            b, w, res = dqreg_command(desired, psi, A, reg, bound=state.radius, ridge=config.lift_ridge,
-                                      mask=mask, act_mask=S[-1], neighbour_weights=omega)
-        else:
-            w, res = dqreg_fused(desired, psi, reg, mask=mask)
-        w = w + W @ dither
-        b = A.T @ w
-        predicted = dqlc(psi, jnp.broadcast_to(w, (n, w.shape[0])))
-        gain = jnp.broadcast_to(jnp.sqrt(1.0 + jnp.sum(w * w)), (n,))
-        return b, predicted, res, gain, idx
-
-    def per_point(i):
-        idx, mask = nearest(mem, i, obs[i], config.k)
-        psi = mem.disp[idx, i]  # (k, 8)
-        w, res = dqreg(desired[i], psi, reg, mask=mask)
-        A = mem.act[idx] * S[i][None, :]
-        return A.T @ w, dqlc(psi, w), res, jnp.sqrt(1.0 + jnp.sum(w * w)), idx
-
-    bs, predicted, res, gain, idxs = jax.vmap(per_point)(jnp.arange(n))  # (n, m), (n, 8), (n,), (n,), (n, k)
-    idx = idxs[-1]
-    bs = bs + dither[None, :]
-    res = jnp.sum(res)
-    if config.combine == "end_effector":
-        b = bs[-1]
-    elif config.combine == "per_actuator":
-        b = jnp.sum(bs * S, axis=0) / jnp.maximum(jnp.sum(S, axis=0), 1.0)
-    else:  # "mean": Eq. 26, last row of H
-        eta = jnp.ones((n,), bs.dtype) if config.h_weights is None else jnp.asarray(config.h_weights, bs.dtype)
-        if eta.shape != (n,):
-            raise ValueError(f"controller.h_weights must have {n} entries (one per control point), got {eta.shape}")
-        b = jnp.sum(eta[:, None] * bs, axis=0) / jnp.sum(eta)
-    return b, predicted, res, gain, idx
 
 
 def _surprise_threshold(config: KMFConfig, state: KMFState) -> jax.Array:
@@ -463,7 +259,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     b_probe = sign * config.probe * col
     st = dataclasses.replace(state, memory=memory, S=S, radius=radius)
     dither = jax.random.uniform(k_dither, (m,), dtype, -config.dither, config.dither) * active
-    b_exploit, predicted, residual, gain, nb = _exploit(config, st, obs, targets, dither)
+    b_exploit, predicted, residual, gain, nb = exploit_proposal(config, st, obs, targets, dither)
     explore_now = ~probing & (explore_left > 0)
     exploit_now = ~probing & ~explore_now
     b = jnp.where(probing, b_probe, jnp.where(explore_now, b_explore, b_exploit))

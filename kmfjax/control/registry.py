@@ -34,17 +34,23 @@ imported on the first lookup.
   mid-episode change of the robot (``scenario.change_step``) when the run
   asks for a reset (``reset``: a boolean array; KMF empties its memory).
 - ``report(state) -> dict`` or ``None``: extra per-episode results (KMF:
-  ``memory_size``).
+  ``memory_size`` and the assignment ``S``).
+- ``idle_info(info) -> dict`` or ``None``: the trace row of a step after the
+  episode finished (default: ``dist`` as computed, every other entry zero).
 
-**The state** is any pytree with these array fields, which the engine
-reads: ``phase`` (``kmfjax.control.episode.PHASES``; ``DONE`` ends the episode),
-``success``, ``reason`` (``kmfjax.control.episode.REASONS``), ``steps``,
-``explore_steps``, ``discovery_steps`` and ``S (n, m)``. Once ``phase`` is
-``DONE``, a kinematic plant is no longer advanced, while a dynamic plant keeps
-stepping (its servos settle) to the end of the scan. The engine still calls
-``step`` on a finished state and sends the ``b`` it returns to a dynamic
-plant, so a finished controller returns ``b = 0`` and its state unchanged
-(``kmf``, ``broyden`` and ``dls`` do).
+The types (``Controller``, ``Aux``, ``ControllerConfig``, ``Init``, ``Step``,
+``State``) are in ``kmfjax.control.interface``; the first three are
+re-exported here.
+
+**The state** is any pytree with a ``status`` field, a
+``kmfjax.control.bookkeeping.Status`` (``phase``: ``kmfjax.control.episode.PHASES``,
+``DONE`` ends the episode; ``steps``, ``explore_steps``, ``discovery_steps``,
+``success``, ``reason``: ``kmfjax.control.episode.REASONS``), which the engine
+reads. The engine calls ``step`` through the shared
+``kmfjax.control.bookkeeping.episode_step``: once a state's phase is ``DONE``,
+the engine freezes the controller state and sends zero commands (the step that
+says ``DONE`` sends none either); a kinematic plant then stays where it is, a
+dynamic plant still settles to the end of the scan.
 
 **A controller of one's own**::
 

@@ -26,6 +26,10 @@ The per-point objective is the squared distance (smooth at zero); the
 reported value is the distance. The fused objective (Eq. 29) is the sum of
 the points' distances, each smoothed as ``sqrt(d^2 + delta^2)`` so that its
 gradient exists at zero; ``fused_objective="sum_sq"`` sums squares instead.
+
+Longer than 400 lines: the per-point, the fused and the command regression (``dqreg``,
+``dqreg_fused``, ``dqreg_command``) share one solver (the linear start, the box-constrained
+Gauss-Newton steps, the projected descent) whose pieces stay private to this module.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from kmfjax.dq import dq_dist_sq, dq_identity, dq_rel_dqlc_jacobian, dq_translat
 from kmfjax.dq._safe import as_float, safe_norm, safe_sqrt
 from kmfjax.control.episode import check_choices
 
-__all__ = ["RegressionConfig", "box_qp", "dqreg", "dqreg_fused", "dqreg_command", "command_lift", "robust_weights",
+__all__ = ["RegressionConfig", "box_qp", "residual_and_jacobian", "dqreg", "dqreg_fused", "dqreg_command", "command_lift", "robust_weights",
            "displacement_features",
            "linear_warm_start"]
 
@@ -222,7 +226,7 @@ def _lift(L, u):
     return u if L is None else L @ u
 
 
-def _residual_and_jacobian(D, Qs, weights, u, L=None) -> tuple[jnp.ndarray, jnp.ndarray]:
+def residual_and_jacobian(D, Qs, weights, u, L=None) -> tuple[jnp.ndarray, jnp.ndarray]:
     """The stacked residual ``r (n * 8,)`` at ``w = L u`` and its Jacobian in ``u``, ``(n * 8, p)``.
 
     ``r = sqrt(weights_i) (vec8(dq_rel(D_i, dqlc(Qs_i, w))) - identity)``, so ``|r|^2`` is
@@ -269,7 +273,7 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
     def step(carry, _):
         w, f = carry  # f = total(w), carried from the step before
         pw = point_weights(w)
-        r, J = _residual_and_jacobian(D, Qs, pw, w, L)
+        r, J = residual_and_jacobian(D, Qs, pw, w, L)
         J = J * mask[None, :]
         A = J.T @ J
         lam = config.ridge * (jnp.trace(A) / k + jnp.finfo(A.dtype).tiny)

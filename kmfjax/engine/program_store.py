@@ -52,7 +52,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["use", "using", "folder", "call", "entry_meta", "source_hash", "tree_hash", "stats", "MAX_AGE_DAYS", "MAX_ENTRIES"]
+__all__ = ["use", "using", "folder", "call", "forget", "entry_meta", "source_hash", "tree_hash", "stats", "MAX_AGE_DAYS", "MAX_ENTRIES"]
 
 log = logging.getLogger("kmfjax")
 
@@ -63,6 +63,13 @@ MAX_ENTRIES = 64
 
 _folder: Path | None = None
 _loaded: dict[str, object] = {}
+
+
+def forget() -> None:
+    """Drop the programs this process has loaded or exported (as a new process would start); the stored
+    files stay."""
+    _loaded.clear()
+
 #: In ``_loaded``: a program ``jax.export`` refused, run as the caller's own function.
 _UNEXPORTABLE = object()
 #: ``hit``: loaded from disk; ``miss``: compiled (and stored); ``reject``: an entry that could not be used.

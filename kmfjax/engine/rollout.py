@@ -5,13 +5,13 @@
 - each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
   actuate]`` for a fixed number of iterations (``budget`` + the controller's
   ``extra_steps`` + 1, so the last command's result is still judged; on a
-  dynamic plant ``SETTLE_STEPS`` more); once the controller's ``phase`` is
-  ``DONE``, a kinematic plant is no longer advanced, while a dynamic plant
-  keeps stepping to the end of the scan, its servos settling on the last
-  command, and success is judged on the settled pose; the engine still calls
-  ``step`` after ``DONE`` and sends what it returns, so a finished controller
-  returns ``b = 0`` and keeps its state (the built-in ones do, and a plant
-  that failed stops the episode where it is);
+  dynamic plant ``SETTLE_STEPS`` more); every step goes through
+  ``kmfjax.control.bookkeeping.episode_step``, so once the state's phase is
+  ``DONE`` the engine freezes the controller state and sends zero commands
+  (the step that says ``DONE`` sends none either); a kinematic plant is then
+  no longer advanced, while a dynamic plant keeps stepping to the end of the
+  scan, its servos settling on the last command, and success is judged on the
+  settled pose (a plant that failed stops the episode where it is);
 - episodes are ``vmap``-ed and the whole chunk is ``jit``-compiled once per
   (configuration, plant, chunk size): large batches run in chunks of
   ``chunk_size`` (the last one padded), so memory stays bounded and nothing
@@ -48,7 +48,7 @@ from kmfjax.sim.targets import Task
 from kmfjax.sim.tracker import check_tracker, dropouts, noisy
 from kmfjax.control.episode import check_choices
 
-__all__ = ["EngineConfig", "run_episodes", "episode_fn", "episode_devices", "oracle_assignment", "stack_plants",
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
 
 
@@ -228,7 +228,10 @@ SETTLE_STEPS = 25
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
+def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
+    """The jitted, vmapped episode program of ``config`` (``episode_fn``), memoised per (config, trace,
+    batched plant, change): ``fn(plant, tasks, keys, S, model, extra)``. ``compiled_chunk.cache_info()``
+    tells how many configurations this process has built programs for."""
     ep = episode_fn(config, trace, change)
     pa = 0 if plant_batched else None
     extra_axes = {"noise": None, "dropout": None, "numbers": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
@@ -334,7 +337,7 @@ def run_episodes(
     # One program per structure: the float settings are data (kmfjax.engine.traced), so a sweep over them
     # compiles once.
     static = structure(config) if engine.traced_numbers else config
-    fn = _compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
+    fn = compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
     values = {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
     extra = {"numbers": values,
              "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),

@@ -1,5 +1,5 @@
 # @package hydra.help
-# `kmfjax --help` (a bare `kmfjax` prints it too, kmfjax.app.cli.main). tests/test_help.py checks that every
+# `kmfjax --help` (a bare `kmfjax` prints it too, kmfjax.app.cli.main). tests/test_cli.py (test_help_lists_every_experiment_...) checks that every
 # experiment in conf/experiment is listed here with the size it has.
 app_name: kmfjax
 header: |
