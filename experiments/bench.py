@@ -125,7 +125,7 @@ def _timed(fn, *args, repeats: int = 5) -> float:
 def step_split(p, c, key, B: int, full_step_s: float) -> pd.DataFrame:
     """Seconds per engine step of each part at batch ``B`` (see the module doc)."""
     cfg = p.controller
-    plant, m, n, C = c.plant, c.plant.n_joints, c.plant.n_points, int(cfg.capacity)
+    plant, m, C = c.plant, c.plant.n_joints, int(cfg.capacity)
     k1, k2, k3, k4 = jax.random.split(jax.random.fold_in(key, 0xBE), 4)
     many = jax.jit(jax.vmap(jax.vmap(lambda q: poses_at(plant, q))))
     q0 = jax.random.uniform(k1, (B, m), minval=-0.4, maxval=0.4)

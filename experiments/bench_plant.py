@@ -71,7 +71,7 @@ def settling_table(horizon: int, quick: bool):
 
     run = jax.jit(run)
     q_rand = jnp.asarray(np.random.default_rng(0).uniform(-0.6, 0.6, 9), jnp.float32)
-    print(f"Servo settling of a 0.1 rad step on all 9 joints of continuum9 (Euler), substeps to stay within 1e-3 rad")
+    print("Servo settling of a 0.1 rad step on all 9 joints of continuum9 (Euler), substeps to stay within 1e-3 rad")
     print(f"{'timestep':>9}{'kp':>10}{'damping':>10}{'from q=0':>10}{'from rand':>10}{'max err':>10}")
     rows = []
     for dt in timesteps:

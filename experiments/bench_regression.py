@@ -18,7 +18,6 @@ import itertools
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import minimize
 

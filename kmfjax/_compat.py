@@ -11,7 +11,7 @@
 
 from __future__ import annotations
 
-__all__ = ["jax_backends_started", "split_sweep_arguments", "hydra_command_overrides"]
+__all__ = ["jax_backends_started", "split_sweep_arguments", "hydra_command_overrides", "filter_config_groups"]
 
 
 def jax_backends_started() -> bool:
@@ -36,3 +36,19 @@ def hydra_command_overrides(argv) -> list[str]:
     from hydra._internal.utils import get_args_parser
 
     return list(get_args_parser().parse_known_args(list(argv))[0].overrides)
+
+
+def filter_config_groups(transform) -> None:
+    """Pass the help's list of config groups (Hydra's private ``Hydra.format_config_groups``, the
+    ``$APP_CONFIG_GROUPS`` of ``conf/hydra/help``) through ``transform(text) -> text``. Idempotent."""
+    from hydra._internal.hydra import Hydra
+
+    original = Hydra.format_config_groups
+    if getattr(original, "_kmfjax", False):
+        return
+
+    def format_config_groups(self, predicate, compact=True):
+        return transform(original(self, predicate, compact))
+
+    format_config_groups._kmfjax = True
+    Hydra.format_config_groups = format_config_groups

@@ -34,7 +34,6 @@ EPISODES = 64
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 
 import kmfjax
 from kmfjax.app.notebook import parameters, save_figure

@@ -19,7 +19,7 @@ from kmfjax.app.cli import compose
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.dq import dq_from_pose
 from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
-from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
+from kmfjax.sim.plant import actuate, joint_positions, make_plant, observe, poses_at, reset
 from kmfjax._config_paths import conf_dir
 from kmfjax.sim.targets import random_tasks
 

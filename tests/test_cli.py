@@ -176,6 +176,9 @@ def test_help_lists_every_experiment_with_its_size_the_keys_examples_and_results
     assert len([ln for ln in examples.splitlines() if ln.strip().startswith("kmfjax ")]) == 5
     assert "outputs/EXPERIMENT/DATE_TIME" in text and "kmfjax-show" in text
     assert "Powered by Hydra" not in text and "Failed to import" not in text + done.stderr
+    # the controllers listed are the controllers: their *_schema entries (what a controller YAML starts from) are not
+    listed = re.search(r"^controller: (.*)$", text, flags=re.M).group(1).split(", ")
+    assert "kmf" in listed and "broyden" in listed and not [c for c in listed if c.endswith("_schema")], listed
 
 
 def test_bare_kmfjax_prints_the_help_and_a_hint_and_runs_nothing(tmp_path):

@@ -7,7 +7,6 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from scipy.optimize import least_squares, minimize
 
 from dqref import dq_dist as np_dist

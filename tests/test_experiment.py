@@ -11,14 +11,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import SMALL, SWEEP
+from conftest import SMALL
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from kmfjax.app import experiment
 from kmfjax.app import results
 from kmfjax.app.cli import compose
-from kmfjax.analysis.paper import cell_stats
 from kmfjax._config_paths import conf_dir
 from kmfjax.app.schema import ConfigError
 from kmfjax.analysis.stats import wilson_interval

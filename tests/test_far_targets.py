@@ -7,8 +7,6 @@ this test is what shows a regression of far-target reaching in CI.
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
 
 from kmfjax.app import experiment
 from kmfjax.app.cli import compose

@@ -91,7 +91,7 @@ def test_the_mujoco_backend_renders_where_egl_is_available(traced_run):
     import subprocess
     import sys
 
-    code = ("import json, sys, numpy as np; from kmfjax import render\n"
+    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
             "try:\n"
             "    f = render.frames(sys.argv[1], episode=0, size=(96, 72), backend='mujoco')\n"
             "except RuntimeError as e:\n"

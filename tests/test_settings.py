@@ -225,7 +225,7 @@ def test_the_cli_refuses_a_plant_that_cannot_serve_the_robot_without_compiling(t
 
 def test_a_schema_chosen_as_the_controller_is_refused():
     for name in registry.names():
-        with pytest.raises(ConfigError, match=rf"^controller: controller=<name>_schema is a schema .*; choose one of "
+        with pytest.raises(ConfigError, match=r"^controller: controller=<name>_schema is a schema .*; choose one of "
                                               r"conf/controller: .*\bkmf\b") as e:
             experiment.plan(compose([*BASE, f"controller={name}_schema"]))
         assert "\n" not in str(e.value) and "kmf_schema" not in str(e.value).split("choose one of")[1]

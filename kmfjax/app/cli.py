@@ -30,7 +30,7 @@ from kmfjax.app import experiment
 from kmfjax.app import gpu_slots
 from kmfjax.app import run_log
 from kmfjax.app import schema
-from kmfjax._compat import hydra_command_overrides
+from kmfjax._compat import filter_config_groups, hydra_command_overrides
 from kmfjax.app.job_status import ERROR_FILE
 from kmfjax._config_paths import conf_search_path
 from kmfjax.app.run_store import LOCK, MANIFEST, atomic_write, is_complete
@@ -355,6 +355,7 @@ def main(argv=None) -> None:
     verbose = "--verbose" in args
     args = [a for a in args if a != "--verbose"]
     schema.register()
+    filter_config_groups(schema.hide_schemas)  # the controllers' *_schema entries are not controllers
     run = hydra.main(version_base="1.3", config_path=conf_search_path(), config_name="config")(app)
     bare = not args
     argv0, sys.argv = sys.argv, [sys.argv[0] if sys.argv else "kmfjax", *(["--help"] if bare else args)]

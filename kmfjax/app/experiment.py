@@ -62,12 +62,9 @@ from kmfjax.app.schema import ConfigError
 # plan, cell_inputs, use_compilation_cache and the rest are re-exported: kmfjax.app.experiment is where a
 # run's pieces are found from a notebook.
 __all__ = ["Cell", "CellInputs", "Plan", "TaskSettings", "plan", "cell_inputs", "run", "use_compilation_cache",
-           "EPISODE_COLUMNS", "CONTROLLERS"]
+           "EPISODE_COLUMNS"]
 
 log = logging.getLogger("kmfjax")
-
-#: The built-in controllers (``kmfjax.control.registry.names()`` lists every registered one).
-CONTROLLERS = ("kmf", "broyden", "dls")
 
 
 def _progress_bar(total: int, enabled: bool):
