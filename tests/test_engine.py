@@ -31,13 +31,15 @@ def three():
 
 
 def test_controller_never_sees_the_plant():
-    """Structural: the controller module does not import the plant, and step takes only poses."""
-    src = Path(__file__).resolve().parents[1] / "kmfjax" / "controller.py"
-    tree = ast.parse(src.read_text())
-    imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for a in node.names}
-    modules = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
-    assert "plant" not in modules and not any("plant" in (m or "") for m in modules)
-    assert not {"joint_positions", "Plant", "PlantState"} & imported
+    """Structural: the KMF modules do not import the plant (no module of kmfjax.control imports kmfjax.sim at
+    all: tests/test_layers.py), and step takes only poses."""
+    for name in ("kmf.py", "kmf_proposal.py", "kmf_config.py"):
+        src = Path(__file__).resolve().parents[1] / "kmfjax" / "control" / name
+        tree = ast.parse(src.read_text())
+        imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for a in node.names}
+        modules = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+        assert "plant" not in modules and not any("plant" in (m or "") or "sim" in (m or "") for m in modules), name
+        assert not {"joint_positions", "Plant", "PlantState"} & imported, name
     import inspect
 
     from kmfjax.control import kmf as controller

@@ -51,7 +51,7 @@ def _episode(rule: str):
             cs, b, info = ctl.step(cfg, cs, obs, targets)
             judged = info["threshold"][0] > 0
             fired = judged & jnp.any(info["surprise"] > info["threshold"])
-            return (q + b, cs), (judged, fired, b, info["phase"], jnp.sum(cs.memory.valid), cs.steps, cs.reason)
+            return (q + b, cs), (judged, fired, b, info["phase"], jnp.sum(cs.memory.valid), cs.status.steps, cs.status.reason)
 
         (q, _), out = jax.lax.scan(body, (jnp.zeros(M), cs), (jnp.arange(T), drop))
         return q, out

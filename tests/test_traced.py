@@ -97,7 +97,7 @@ def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeyp
     """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against).
     The engine's program requests are recorded (nothing is compiled): two sigmas ask for two programs as
     constants, for one as data."""
-    from kmfjax.engine.rollout import rollout as eng
+    from kmfjax.engine import rollout as eng
 
     plant, tasks, S = planar
     asked = []

@@ -362,9 +362,12 @@ def main(argv=None) -> None:
     full = os.environ.get("HYDRA_FULL_ERROR")
     try:
         if not bare:
-            check_overrides(hydra_command_overrides(args))
+            overrides = hydra_command_overrides(args)
+            check_overrides(overrides)
             if not {"-m", "--multirun"} & set(args):  # a single run: note which folders Hydra is to make
-                sys.argv.append(f"++hydra.callbacks.kmfjax_run_dir._target_={run_log.__name__}.RunDirWatch")
+                # beside the other overrides (Hydra's parser takes them as one run of positional arguments)
+                at = sys.argv.index(overrides[0], 1) if overrides else len(sys.argv)
+                sys.argv.insert(at, f"++hydra.callbacks.kmfjax_run_dir._target_={run_log.__name__}.RunDirWatch")
         os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach this function, which prints them
         try:
             run()
