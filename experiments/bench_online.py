@@ -1,4 +1,4 @@
-"""Per-step latency of ``kmfjax.online.Controller``: what a real-time loop waits for each frame.
+"""Per-step latency of ``kmfjax.online.OnlineController``: what a real-time loop waits for each frame.
 
     python experiments/bench_online.py                   # 1, 3 and 5 points at k = 12, 1,000 steps each
     python experiments/bench_online.py --points 3 --steps 200
@@ -43,7 +43,7 @@ def latency(n_points: int, steps: int = 1000, k: int = 12) -> dict:
     plant = make_plant(robot)
     S = oracle_assignment(robot, plant)
     cfg = KMFConfig(k=k, budget=10 * steps)
-    ctrl = online.Controller(cfg, plant.n_points, plant.n_joints, S=np.asarray(S), key=0)
+    ctrl = online.OnlineController(cfg, plant.n_points, plant.n_joints, S=np.asarray(S), key=0)
     pose = jax.jit(poses_at)
     far = np.array(pose(plant, jnp.full(9, 0.3)))
     # The same orientations at (10, 0, 0) m: unreachable.

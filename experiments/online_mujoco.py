@@ -10,7 +10,7 @@ and a few lines of NumPy for the tracker:
 1. read the control points' poses (``site_xpos``, ``site_xmat``) as 4x4 matrices, add Gaussian
    noise (position m, rotation rad) and drop a point's frame with probability ``--dropout`` (a
    row of NaN);
-2. ``b = ctrl.step(poses, targets, format="matrix")`` (``kmfjax.online.Controller``);
+2. ``b = ctrl.step(poses, targets, format="matrix")`` (``kmfjax.online.OnlineController``);
 3. add ``b`` to the position servos' set points (clipped to their ranges) and step the physics
    for one controller period (``--period`` s; with ``--realtime`` the loop also waits for the
    wall clock).
@@ -76,7 +76,7 @@ def run(seed: int = 0, steps: int = 200, period: float = 0.008, noise=(0.0, 0.0)
     target_dq = dq_from_mujoco(goal.site_xpos[sid], goal.site_xmat[sid])
     mujoco.mj_forward(model, data)
     cfg = KMFConfig(discovery="probe") if probe else KMFConfig()
-    ctrl = online.Controller(cfg, len(SITES), robot.n_joints, S=None if probe else robot.assignment(), key=seed,
+    ctrl = online.OnlineController(cfg, len(SITES), robot.n_joints, S=None if probe else robot.assignment(), key=seed,
                              tracker_noise=noise, settles=True)
     lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
     substeps = max(1, round(period / model.opt.timestep))

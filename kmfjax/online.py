@@ -1,12 +1,12 @@
 """One robot in a real loop: a registered controller called one step at a time, NumPy in and out.
 
 The engine runs a controller's pure ``init``/``step`` (``kmfjax.control.registry``) under ``vmap`` and
-``lax.scan`` against an MJX plant. ``Controller`` runs the same two functions for a single robot
+``lax.scan`` against an MJX plant. ``OnlineController`` runs the same two functions for a single robot
 whose poses come from elsewhere (a tracker, another simulator): no second implementation.
 
 ::
 
-    ctrl = kmfjax.online.Controller(KMFConfig(discovery="probe"), n_points=3, n_actuators=9)
+    ctrl = kmfjax.online.OnlineController(KMFConfig(discovery="probe"), n_points=3, n_actuators=9)
     while not ctrl.done:
         poses = tracker.read()                                # (3, 7): x y z, then w x y z
         b = ctrl.step(poses, targets, format="pose", quat_order="wxyz")
@@ -26,7 +26,7 @@ wrong shape, a non-finite value beside finite ones, a quaternion whose norm is n
 ``UNIT_TOL`` or a matrix that is not a rotation fails with a message naming the row.
 
 The step is compiled once per process for a configuration and size, on the first call
-(``jax.jit``, the configuration's numbers as constants), and shared by every ``Controller`` with
+(``jax.jit``, the configuration's numbers as constants), and shared by every ``OnlineController`` with
 those settings; later calls only run it. ``state`` is the controller's state (a pytree of arrays,
 e.g. KMF's ``KMFState`` with its memory); ``save``/``load`` write it to and read it from a
 ``.npz`` file, so an arm's learned memory survives a restart; ``reset(keep_memory=True)``
@@ -48,7 +48,7 @@ from kmfjax.control.episode import DONE, PHASES, REASONS
 from kmfjax.control.bookkeeping import episode_step
 from kmfjax.control.registry import build, spec_of
 
-__all__ = ["Controller", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
+__all__ = ["OnlineController", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
 
 FORMATS = ("dq", "pose", "matrix")
 QUAT_ORDERS = ("wxyz", "xyzw")
@@ -144,7 +144,7 @@ def _unit(norm, ok, what, name):
                          f"give unit quaternions")
 
 
-class Controller:
+class OnlineController:
     """A registered controller (KMF, Broyden, one of your own) for one robot, one step at a time.
 
     Args:
@@ -290,7 +290,7 @@ class Controller:
 @functools.lru_cache(maxsize=32)
 def _programs(config, n: int, m: int, settles: bool):
     """The jitted ``init`` and ``step`` of ``config`` for ``n`` points and ``m`` actuators, shared by
-    every ``Controller`` with these settings (one compilation per process, whatever the instances)."""
+    every ``OnlineController`` with these settings (one compilation per process, whatever the instances)."""
     ctrl = build(config)
     init = jax.jit(lambda key, S, noise: ctrl.init(key, n, m, S, noise, settles))
     step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None))

@@ -73,7 +73,7 @@ def test_the_online_controller_gives_the_engines_commands():
         tr = res["trace"]
         exact = inexact = 0
         for e in range(8):
-            ctrl = online.Controller(CFG64, plant.n_points, plant.n_joints, S=np.asarray(S),
+            ctrl = online.OnlineController(CFG64, plant.n_points, plant.n_joints, S=np.asarray(S),
                                      key=jax.random.fold_in(key, e), dtype=jnp.float64)
             targets = np.asarray(tasks.targets[e])
             regressed = False
@@ -101,7 +101,7 @@ def test_every_pose_format_gives_the_same_command(planar):
     poses, targets = _as_formats(start), _as_formats(np.asarray(tasks.targets[0]))
     out, ctrls = {}, []
     for name in poses:
-        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=7)
+        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=7)
         out[name] = [_step(ctrl, poses, targets, name) for _ in range(3)]
         ctrls.append(ctrl)
     # One compiled step for every instance with these settings.
@@ -116,7 +116,7 @@ def test_a_lost_marker_is_a_row_of_nan_in_every_format(planar):
     start = _as_formats(np.asarray(poses_at(plant, jnp.zeros(2))))
     targets = _as_formats(np.asarray(poses_at(plant, jnp.array([0.3, -0.2]))))
     for name in start:
-        ctrl = online.Controller(CFG, plant.n_points, plant.n_joints, S=np.asarray(S))
+        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S))
         lost = {k: (np.full_like(v, np.nan), o) for k, (v, o) in start.items()}
         b = _step(ctrl, lost, targets, name)
         assert np.all(np.isfinite(b)) and ctrl.steps == 1 and not ctrl.done
@@ -141,15 +141,15 @@ def test_bad_poses_fail_with_a_message_naming_the_row(fmt, poses, order, message
 def test_bad_arguments(planar):
     plant, S = planar
     with pytest.raises(ValueError, match="needs S"):
-        online.Controller(CFG, 1, 2)
+        online.OnlineController(CFG, 1, 2)
     with pytest.raises(ValueError, match=r"S must have shape \(1, 2\)"):
-        online.Controller(CFG, 1, 2, S=np.ones((2, 2)))
+        online.OnlineController(CFG, 1, 2, S=np.ones((2, 2)))
     with pytest.raises(ValueError, match="needs the robot's model"):
-        online.Controller(DLSConfig(), 1, 2)
-    ctrl = online.Controller(CFG, 1, 2, S=np.asarray(S))
+        online.OnlineController(DLSConfig(), 1, 2)
+    ctrl = online.OnlineController(CFG, 1, 2, S=np.asarray(S))
     with pytest.raises(ValueError, match="targets must be finite"):
         ctrl.step(np.asarray(poses_at(plant, jnp.zeros(2))), np.full((1, 8), np.nan))
-    probe = online.Controller(KMFConfig(discovery="probe", budget=10), 1, 2)  # no S needed
+    probe = online.OnlineController(KMFConfig(discovery="probe", budget=10), 1, 2)  # no S needed
     assert probe.phase == "discovery"
 
 
@@ -157,12 +157,12 @@ def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, 
     plant, S = planar
     targets = np.asarray(poses_at(plant, jnp.array([0.4, -0.3])))
     pose = jax.jit(poses_at)
-    a = online.Controller(CFG, 1, 2, S=np.asarray(S), key=5)
+    a = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=5)
     q = np.zeros(2)
     for _ in range(8):
         q = q + a.step(np.asarray(pose(plant, jnp.asarray(q, jnp.float32))), targets)
     path = a.save(tmp_path / "arm.npz")
-    b = online.Controller(CFG, 1, 2, S=np.asarray(S), key=99)
+    b = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=99)
     b.load(path)
     assert b.steps == 8 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum()) > 0
     obs = np.asarray(pose(plant, jnp.asarray(q, jnp.float32)))
@@ -171,9 +171,9 @@ def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, 
     b.reset(keep_memory=True)
     assert b.steps == 0 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum())
     with pytest.raises(ValueError, match="saved by a controller with config="):
-        online.Controller(KMFConfig(budget=30), 1, 2, S=np.asarray(S)).load(path)
+        online.OnlineController(KMFConfig(budget=30), 1, 2, S=np.asarray(S)).load(path)
     with pytest.raises(ValueError, match="n_actuators"):
-        online.Controller(CFG, 1, 3, S=np.ones((1, 3))).load(path)
+        online.OnlineController(CFG, 1, 3, S=np.ones((1, 3))).load(path)
 
 
 def test_the_latency_benchmark_measures_full_work_steps():
