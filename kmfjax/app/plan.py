@@ -285,9 +285,25 @@ def controller_label(cfg) -> str:
     return str(cfg.controller.get("label") or cfg.controller.name)
 
 
+def _merged(spec: dict, changes: dict, key: str) -> dict:
+    """``spec`` with ``changes`` merged in (a mapping into the spec's own mapping, key by key); a key the spec
+    does not have fails naming it."""
+    out = dict(spec)
+    for k, v in changes.items():
+        if isinstance(v, Mapping) and isinstance(spec.get(k), Mapping):
+            out[k] = _merged(dict(spec[k]), dict(v), f"{key}.{k}")
+        elif k not in robots.registry.SPEC_KEYS and "." not in key:
+            _fail(f"{key}.{k}", f"is not a key of a robot spec; allowed: {sorted(robots.registry.SPEC_KEYS)}")
+        else:
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
 def _changed_spec(spec: dict, scenario: ScenarioSettings) -> dict:
-    """The true robot of a ``link_change`` scenario: DH row ``scenario.link`` with ``a`` and ``d`` scaled
-    (``scenario.link_factor``, checked by ``ScenarioSettings``)."""
+    """The true robot of a scenario that changes it: ``scenario.robot`` merged into the spec, and for a
+    ``link_change`` scenario DH row ``scenario.link`` with ``a`` and ``d`` scaled (``scenario.link_factor``,
+    checked by ``ScenarioSettings``)."""
+    spec = _merged(spec, dict(scenario.robot), "scenario.robot") if scenario.robot else spec
     factor = float(scenario.link_factor)
     if factor == 1.0:
         return spec

@@ -46,6 +46,8 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
         fq = np.asarray(results["final_q"])
         for j in range(fq.shape[1]):
             df[f"final_q{j}"] = fq[:, j]
+    if "unsettled_steps" in results:  # quasi-static plants: steps where the robot did not settle
+        df["unsettled_steps"] = np.asarray(results["unsettled_steps"], int)
     if "wall_s" in results:
         df["wall_s"] = np.asarray(results["wall_s"])
     for k, v in (meta or {}).items():

@@ -94,7 +94,9 @@ class TaskSettings:
 @dataclasses.dataclass(frozen=True)
 class ScenarioSettings:
     """``name`` (written into the results); ``link_factor != 1`` scales DH row ``link``'s lengths
-    (``a`` and ``d``, 1-based) of the true robot, while a model-based controller keeps the original:
+    (``a`` and ``d``, 1-based) of the true robot, and ``robot`` changes its spec (keys of the robot
+    spec; a mapping value is merged into the spec's own: ``{tdcr: {payload: 0.02}}`` adds a tip
+    payload to a TDCR), while a model-based controller keeps the original:
     from the start (``change_step = 0``, a robot changed between episodes) or from step
     ``change_step`` on (mid-episode; ``reset_memory`` then empties KMF's memory at the change).
     ``change_step`` and ``reset_memory`` are ``kmfjax.engine.rollout.EngineConfig``'s, which checks them;
@@ -103,14 +105,16 @@ class ScenarioSettings:
     name: str = "nominal"
     link: int = 5
     link_factor: float = 1.0
+    robot: Mapping[str, Any] = field(default_factory=dict)
     change_step: int = 0
     reset_memory: bool = False
 
     def __post_init__(self):
         if not float(self.link_factor) > 0:
             raise ConfigError(f"scenario.link_factor: must be > 0, got {self.link_factor}")
-        if int(self.change_step) > 0 and float(self.link_factor) == 1.0:
-            raise ConfigError("scenario.change_step: a mid-episode change needs scenario.link_factor != 1")
+        if int(self.change_step) > 0 and float(self.link_factor) == 1.0 and not self.robot:
+            raise ConfigError("scenario.change_step: a mid-episode change needs scenario.link_factor != 1 or "
+                              "scenario.robot (the changed robot's spec)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,12 +159,13 @@ def settings_of(cls, node: Mapping):
 
 @dataclasses.dataclass
 class RobotSchema:
-    """A robot spec (see ``kmfjax.sim.robots.registry``): one of ``dh``, ``snake`` or ``mjcf``."""
+    """A robot spec (see ``kmfjax.sim.robots.registry``): one of ``dh``, ``snake``, ``tdcr`` or ``mjcf``."""
 
     name: str = "continuum9"
     convention: Optional[str] = None
     dh: Optional[List[Any]] = None
     snake: Optional[Dict[str, Any]] = None
+    tdcr: Optional[Dict[str, Any]] = None
     mjcf: Optional[str] = None
     sites: List[str] = field(default_factory=lambda: ["end"])
     tool: Optional[Dict[str, Any]] = None

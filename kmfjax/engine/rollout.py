@@ -39,7 +39,7 @@ import numpy as np
 from kmfjax.engine import program_store
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from kmfjax.sim.plant import Plant, actuate, jacobian, joint_positions, observe, reset
+from kmfjax.sim.plant import Plant, actuate, jacobian, joint_positions, observe, reset, settled_jacobian
 from kmfjax.control.bookkeeping import episode_step
 from kmfjax.engine.inputs import check_targets, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import Aux, build, spec_of
@@ -109,6 +109,18 @@ def _model_jacobian(model: Plant, q):
     return jacobian(model, q) * model.enabled.astype(q.dtype)[None, :]
 
 
+def _model_aux(plant: Plant, model: Plant, ps) -> Aux:
+    """What a model-based controller is given: the joints and the model's Jacobian there. On a quasi-static
+    plant: the actuator command and the model's Jacobian of the settled poses from the true state
+    (``kmfjax.sim.plant.settled_jacobian``: finite differences through the model's settle)."""
+    if plant.mode == "quasistatic":
+        def settled(u):
+            return settled_jacobian(model, ps, u) * model.enabled.astype(u.dtype)[None, :]
+
+        return Aux(ps.command, model, settled)
+    return Aux(joint_positions(plant, ps), model, functools.partial(_model_jacobian, model))
+
+
 def n_iterations(config, m: int) -> int:
     """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
     discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
@@ -167,7 +179,7 @@ def episode_fn(config, trace: bool, change: bool = False):
             obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
             lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
             obs = jnp.where(lost[:, None], jnp.nan, obs)
-            aux = Aux(joint_positions(pl, ps), model, functools.partial(_model_jacobian, model)) if ctrl.needs_model else None
+            aux = _model_aux(pl, model, ps) if ctrl.needs_model else None
             cs_new, b, info = episode_step(ctrl, cs, obs, task.targets, aux)
             # A plant that failed: the episode stops where it is (reported as numerical).
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
@@ -183,6 +195,8 @@ def episode_fn(config, trace: bool, change: bool = False):
                        "phase": jnp.where(fault, DONE, info["phase"]).astype(jnp.int32),
                        "q": joint_positions(pl, ps), "b": b, "lost": lost, "obs": obs,
                        "true_dist": true_dist}
+                if plant.mode == "quasistatic":  # the backbone, for pictures (a command is not a pose)
+                    out["qpos"] = ps.data.qpos
             return (ps, cs_new, left, fault, at_stop), out
 
         T = n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
@@ -212,6 +226,8 @@ def episode_fn(config, trace: bool, change: bool = False):
             "final_q": joint_positions(plant, ps),
             "S": S,  # the oracle's; a controller that finds its own reports it (KMF's probe discovery)
         }
+        if plant.mode == "quasistatic":
+            res["unsettled_steps"] = ps.unsettled
         if ctrl.report is not None:
             res.update(ctrl.report(cs))
         if trace:

@@ -17,6 +17,12 @@ Modes (``PlantConfig.mode``):
 - ``"pulse"``: the paper's Eq. 18 in torque mode: ``b`` is a torque
   magnitude, applied as ``+b`` for the first half of the substeps and ``-b``
   for the second half (then 0). Needs a robot with ``actuator="motor"``.
+- ``"quasistatic"``: for a robot whose actuators are not joints (tendons: ``Robot.drives``): after
+  each command the physics runs until the robot settles (``kmfjax.sim.quasistatic.settle``: at most
+  ``substeps`` steps, until every joint is slower than ``settle_tol``); a step where it did not
+  settle is counted (``PlantState.unsettled``, an episode's ``unsettled_steps``). The command is the
+  actuator vector, clipped to the actuators' ranges. The other modes cannot serve such a robot, and
+  this one serves only such robots (``PlantConfig.check_robot``).
 
 "n DOF enabled" means the last ``n`` actuated joints move; the increments of
 the others are dropped (docs/design.md section 4).
@@ -36,12 +42,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from kmfjax.sim import quasistatic
 from kmfjax.sim._mjx import mjx
 from kmfjax.dq import dq_from_mujoco
 from kmfjax.sim.robots import Robot
 from kmfjax.control.episode import check_choices
 
 __all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "observe", "actuate", "joint_positions", "jacobian",
+           "settled_jacobian",
            "poses_at"]
 
 
@@ -56,7 +64,10 @@ class PlantConfig:
         damping 200, timestep 0.002 s, Euler) a 0.1 rad step on all nine
         joints of ``continuum9`` stays within 1e-3 rad after 4 substeps, from
         q = 0 and from a random pose (``experiments/bench_plant.py``).
-      n_enabled: the last ``n_enabled`` joints move (``None``: all).
+        Quasi-static mode: the most steps a settle may take (``conf/plant/quasistatic.yaml``: 100).
+      settle_tol: quasi-static mode: the robot has settled when every joint is slower than this
+        (rad/s; m/s for a slide joint).
+      n_enabled: the last ``n_enabled`` joints (actuators) move (``None``: all).
       gravity: turn gravity on (-9.81 m/s^2 along z) or off.
       kp: position-servo gain; damping, frictionloss, armature: per joint.
       timestep: physics timestep in seconds.
@@ -64,8 +75,9 @@ class PlantConfig:
         every joint (within the robot's own ranges): realistic joint limits.
     """
 
-    mode: Literal["kinematic", "dynamic", "pulse"] = "kinematic"
+    mode: Literal["kinematic", "dynamic", "pulse", "quasistatic"] = "kinematic"
     substeps: int = 4
+    settle_tol: float = 1e-3
     n_enabled: int | None = None
     gravity: bool | None = None
     kp: float | None = None
@@ -79,6 +91,8 @@ class PlantConfig:
         check_choices(self, "plant")
         if int(self.substeps) < 1:
             raise ValueError(f"plant.substeps must be >= 1, got {self.substeps}")
+        if not self.settle_tol > 0:
+            raise ValueError(f"plant.settle_tol must be > 0, got {self.settle_tol}")
         for key in ("kp", "damping", "frictionloss", "armature"):
             v = getattr(self, key)
             if v is not None and v < 0:
@@ -93,6 +107,19 @@ class PlantConfig:
         kind of actuator (``"pulse"``: torque motors, ``"dynamic"``: position servos), ``kp`` needs servos and
         ``joint_limit`` must leave every joint a range. It reads the robot's actuators and joint ranges only
         (no MJX model is made), so the plan asks it before anything is compiled or written."""
+        drives = getattr(robot, "drives", "joints")
+        if drives != "joints" or self.mode == "quasistatic":
+            if drives == "joints":
+                raise ValueError(f"plant.mode: 'quasistatic' serves robots whose actuators are not joints; the "
+                                 f"actuators of robot {robot.name!r} drive joints: plant=kinematic or plant=dynamic")
+            if self.mode != "quasistatic":
+                raise ValueError(f"plant.mode: {self.mode!r} cannot serve robot {robot.name!r}: its actuators drive "
+                                 f"{drives}, not joints, so a command is not a pose: plant=quasistatic")
+            for key in ("kp", "damping", "frictionloss", "armature", "joint_limit"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"plant.{key}: applies to joint robots; robot {robot.name!r} keeps its "
+                                     f"own (a TDCR's are robot.tdcr.<key>)")
+            return
         has = {"motor": "torque motors", "position": "position servos"}.get(robot.actuator, repr(robot.actuator))
         fix = "; a DH robot is built with them by robot.actuator={}"
         if self.mode == "pulse" and robot.actuator != "motor":
@@ -122,7 +149,12 @@ class Plant:
       enabled: ``(m,)`` 1.0 for joints that move, 0.0 for frozen ones.
       substeps: ``()`` int32, physics steps per controller step: data, so that plants that
         differ only in it (the gravity and soft_servo scenarios, say) share one compiled program.
+        Quasi-static mode: the most steps of a settle.
+      settle_tol: ``()`` the quasi-static settle's joint-speed threshold (data; unused by the others).
       mode: static setting.
+
+    A tendon robot's ``qpos_adr`` is zeros (no joint is commanded) and ``joint_range`` holds its
+    actuators' ranges.
     """
 
     model: mjx.Model
@@ -131,6 +163,7 @@ class Plant:
     joint_range: jax.Array
     enabled: jax.Array
     substeps: jax.Array
+    settle_tol: jax.Array
     mode: str = dataclasses.field(metadata=dict(static=True), default="kinematic")
 
     @property
@@ -145,10 +178,12 @@ class Plant:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class PlantState:
-    """Simulator state of one episode: MJX ``Data`` and the commanded joint targets ``(m,)``."""
+    """Simulator state of one episode: MJX ``Data``, the command ``(m,)`` (joint targets, or a tendon
+    robot's actuator commands) and ``unsettled ()`` int32, the quasi-static steps that did not settle."""
 
     data: mjx.Data
     command: jax.Array
+    unsettled: jax.Array
 
 
 def _configured_model(robot: Robot, config: PlantConfig) -> mujoco.MjModel:
@@ -188,6 +223,7 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
         joint_range=jnp.asarray(jr, dtype=jnp.float32),
         enabled=jnp.asarray(enabled),
         substeps=jnp.asarray(int(config.substeps), dtype=jnp.int32),
+        settle_tol=jnp.asarray(float(config.settle_tol), dtype=jnp.float32),
         mode=config.mode,
     )
 
@@ -233,16 +269,26 @@ def _kinematics(plant: Plant, data: mjx.Data, q: jax.Array) -> mjx.Data:
     return mjx.kinematics(plant.model, data.replace(qpos=qpos))
 
 
+def _zero_count():
+    return jnp.zeros((), jnp.int32)
+
+
 @jax.jit
 def reset(plant: Plant, q0=None) -> PlantState:
-    """The plant at joint vector ``q0 (m,)`` (default zeros), at rest, commands = ``q0``."""
+    """The plant at joint vector ``q0 (m,)`` (default zeros), at rest, commands = ``q0``. Quasi-static mode:
+    ``q0`` is the actuator command, and the robot settles under it from its straight pose (for up to
+    ``quasistatic.HOME_FACTOR`` times ``substeps`` steps)."""
     data = mjx.make_data(plant.model)
     q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
     q0 = jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
+    if plant.mode == "quasistatic":
+        data, _ = quasistatic.settle(plant.model, data, q0, quasistatic.HOME_FACTOR * plant.substeps,
+                                     plant.settle_tol)
+        return PlantState(data=data, command=q0, unsettled=_zero_count())
     data = _kinematics(plant, data, q0)
     if plant.mode == "dynamic":
         data = data.replace(ctrl=q0.astype(data.ctrl.dtype))
-    return PlantState(data=data, command=q0)
+    return PlantState(data=data, command=q0, unsettled=_zero_count())
 
 
 @jax.jit
@@ -270,26 +316,38 @@ def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
 
         data = jax.lax.fori_loop(0, plant.substeps, pulse, data)
         data = data.replace(ctrl=jnp.zeros_like(data.ctrl))
-        return PlantState(data=data, command=state.command + b)
+        return PlantState(data=data, command=state.command + b, unsettled=state.unsettled)
     command = jnp.clip(state.command + b, plant.joint_range[:, 0], plant.joint_range[:, 1])
     if plant.mode == "kinematic":
-        return PlantState(data=_kinematics(plant, data, command), command=command)
+        return PlantState(data=_kinematics(plant, data, command), command=command, unsettled=state.unsettled)
+    if plant.mode == "quasistatic":
+        data, settled = quasistatic.settle(plant.model, data, command, plant.substeps, plant.settle_tol)
+        return PlantState(data=data, command=command, unsettled=state.unsettled + (~settled).astype(jnp.int32))
     data = data.replace(ctrl=command.astype(data.ctrl.dtype))
 
     data = jax.lax.fori_loop(0, plant.substeps, lambda _, d: mjx.step(plant.model, d), data)
     # Site poses of the final state (mjx.step leaves them at the pre-step positions).
     data = mjx.kinematics(plant.model, data)
-    return PlantState(data=data, command=command)
+    return PlantState(data=data, command=command, unsettled=state.unsettled)
 
 
 def joint_positions(plant: Plant, state: PlantState) -> jax.Array:
-    """True joint positions ``(m,)``. For traces and plots only: never give it to a controller."""
+    """True joint positions ``(m,)``. For traces and plots only: never give it to a controller.
+
+    A tendon robot (quasi-static mode) has no joint per actuator: this is its actuator command, the
+    input of its quasi-static map (the backbone's joints are ``state.data.qpos``)."""
+    if plant.mode == "quasistatic":
+        return state.command
     return state.data.qpos[plant.qpos_adr]
 
 
 @jax.jit
 def poses_at(plant: Plant, q: jax.Array) -> jax.Array:
-    """Control-point DQs ``(n_points, 8)`` at joint vector ``q (m,)`` (no clipping): for targets."""
+    """Control-point DQs ``(n_points, 8)`` at joint vector ``q (m,)`` (no clipping): for targets.
+    Quasi-static mode: ``q`` is an actuator command (clipped to the ranges) and the poses are those the
+    robot settles at under it from its straight pose, as ``reset`` does."""
+    if plant.mode == "quasistatic":
+        return observe(plant, reset(plant, q))
     data = mjx.make_data(plant.model)
     data = _kinematics(plant, data, jnp.asarray(q, data.qpos.dtype))
     return dq_from_mujoco(data.site_xpos[plant.site_ids], data.site_xmat[plant.site_ids])
@@ -317,3 +375,12 @@ def jacobian(plant, q: jax.Array) -> jax.Array:
 
     J = jax.vmap(one)(data.site_xpos[plant.site_ids], body)  # (n, 6, m)
     return J.reshape(-1, q.shape[0]).astype(q.dtype)
+
+
+def settled_jacobian(plant: Plant, state: PlantState, u: jax.Array) -> jax.Array:
+    """Quasi-static mode: the true Jacobian ``(6 n, m)`` of the settled control-point poses with respect to
+    the actuator command at ``u (m,)``, from the state ``state`` (``kmfjax.sim.quasistatic.settled_jacobian``:
+    forward differences through ``substeps`` settle steps, rows as ``jacobian``'s)."""
+    J = quasistatic.settled_jacobian(plant.model, state.data, jnp.asarray(u, state.command.dtype), plant.joint_range,
+                                     plant.site_ids, plant.substeps)
+    return J.astype(jnp.asarray(u).dtype)

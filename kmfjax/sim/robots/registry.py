@@ -4,14 +4,17 @@ A robot spec is a mapping (a YAML file, a Hydra node or a dict) with:
 
 - ``name``;
 - one of ``dh`` (a DH table, see ``kmfjax.sim.robots.dh``), ``snake``
-  (``{n_links, a, range}``: alternating +-pi/2 twists) or ``mjcf`` (a path to
-  a user's MJCF file);
+  (``{n_links, a, range}``: alternating +-pi/2 twists), ``tdcr`` (a tendon-driven continuum
+  robot, ``kmfjax.sim.robots.tdcr``) or ``mjcf`` (a path to a user's MJCF file);
 - ``sites``: the control points, base to tip; ``"end"`` names the last link's
   end (or the ``tool`` site where there is one), ``"linkK_end"`` any link;
 - optional ``convention`` (``standard``/``modified``), ``tool``, ``home``
   (joint vector of the start pose, default zeros) and the MJCF settings of
   ``mjcf_from_dh`` (``gravity``, ``contacts``, ``actuator``, ``kp``,
-  ``damping``, ``armature``, ``frictionloss``, ``timestep``, ``limited``).
+  ``damping``, ``armature``, ``frictionloss``, ``timestep``, ``limited``); a TDCR's settings are
+  all in its ``tdcr`` mapping, its sites are ``section<k>_end`` (``"end"``: the last) and its
+  ``home`` is an actuator command (one number for all, or one each; default: every actuator at the
+  low end of its range).
 """
 
 from __future__ import annotations
@@ -23,10 +26,13 @@ import numpy as np
 from kmfjax._config_paths import conf_dir
 from kmfjax.sim.robots.dh import mjcf_from_dh, parse_table
 from kmfjax.sim.robots.robot import Robot, from_xml, load
+from kmfjax.sim.robots.tdcr import mjcf_from_tdcr, parse_tdcr, tdcr_assignment, tdcr_sites
 
 _MJCF_KEYS = {"gravity", "contacts", "actuator", "kp", "damping", "armature", "frictionloss", "timestep", "limited",
               "link_radius", "link_mass"}
-_SPEC_KEYS = {"name", "dh", "snake", "mjcf", "sites", "convention", "tool", "home"} | _MJCF_KEYS
+_SPEC_KEYS = {"name", "dh", "snake", "tdcr", "mjcf", "sites", "convention", "tool", "home"} | _MJCF_KEYS
+#: The keys a robot spec may have.
+SPEC_KEYS = frozenset(_SPEC_KEYS)
 
 
 def builtin_names() -> list[str]:
@@ -84,12 +90,32 @@ def make(spec, sites=None, **overrides) -> Robot:
     if unknown:
         raise ValueError(f"robot spec: unknown key(s) {sorted(unknown)}; allowed: {sorted(_SPEC_KEYS)}")
     name = str(spec.get("name", "robot"))
-    sources = [k for k in ("dh", "snake", "mjcf") if spec.get(k) is not None]
+    sources = [k for k in ("dh", "snake", "tdcr", "mjcf") if spec.get(k) is not None]
     if len(sources) != 1:
-        raise ValueError(f"robot {name!r}: give exactly one of 'dh', 'snake' or 'mjcf', got {sources}")
+        raise ValueError(f"robot {name!r}: give exactly one of 'dh', 'snake', 'tdcr' or 'mjcf', got {sources}")
     site_list = spec.get("sites") or ["end"]
     if isinstance(site_list, str):
         site_list = [site_list]
+    if sources[0] == "tdcr":
+        extra = set(spec) & (_MJCF_KEYS | {"convention", "tool"})
+        if extra:
+            raise ValueError(f"robot {name!r}: {sorted(extra)} apply to DH robots; a TDCR's settings go in its "
+                             f"'tdcr' mapping (robot.tdcr.<key>)")
+        tspec = parse_tdcr(spec["tdcr"])
+        own = tdcr_sites(tspec)
+        resolved = [own[-1] if s == "end" else str(s) for s in site_list]
+        rows = dict(zip(own, (tuple(r) for r in tdcr_assignment(tspec, own))))
+        robot = from_xml(mjcf_from_tdcr(tspec, name=name), resolved, name=name, routing=rows)
+        n = robot.n_joints
+        home = spec.get("home")
+        home = robot.joint_range[:, 0].copy() if home is None else np.asarray(home, dtype=float)
+        if home.ndim == 0:  # one command for every actuator
+            home = np.full(n, float(home))
+        if home.shape != (n,):
+            raise ValueError(f"robot {name!r}: home must have {n} actuator values, got {home.shape}")
+        object.__setattr__(robot, "home", home)
+        object.__setattr__(robot, "spec", spec)
+        return robot
     if sources[0] == "mjcf":
         extra = set(spec) & (_MJCF_KEYS | {"convention", "tool"})
         if extra:

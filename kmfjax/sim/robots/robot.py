@@ -1,14 +1,17 @@
-"""A robot: an MJCF model plus its control-point sites and actuated joints.
+"""A robot: an MJCF model plus its control-point sites and what its actuators drive.
 
-The controller never sees a ``Robot``'s joints; only the plant
-(``kmfjax.sim.plant``) uses them. ``Robot`` holds the compiled ``mujoco.MjModel``
+A robot's command is its actuator vector (``m`` actuators, MuJoCo's ``ctrl``). Its actuators drive
+joints (``drives="joints"``: a servo or a motor per hinge or slide joint; the kinematic, dynamic and
+pulse plants) or tendons (``drives="tendons"``: tendon-length servos or tension motors, as on a
+tendon-driven continuum robot; the quasi-static plant). The controller never sees a ``Robot``'s
+joints; only the plant (``kmfjax.sim.plant``) uses them. ``Robot`` holds the compiled ``mujoco.MjModel``
 (host side); ``kmfjax.sim.plant.make_plant`` puts it on the device with MJX.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import mujoco
@@ -25,8 +28,13 @@ class Robot:
       model: the compiled ``mujoco.MjModel``.
       sites: control-point site names, base to tip (the last is the end
         effector, the paper's point ``n``).
-      joints: names of the actuated joints, in actuator order (``m`` of them).
-      actuator: ``"position"`` or ``"motor"``: what the actuators take.
+      joints: what the actuators drive, in actuator order (``m`` of them): the actuated joints'
+        names (``drives="joints"``) or the actuated tendons' (``drives="tendons"``).
+      actuator: ``"position"`` or ``"motor"``: what the actuators take (a servo has a bias).
+      drives: ``"joints"`` or ``"tendons"`` (see the module docstring).
+      routing: tendon robots: control-point site -> ``(m,)`` row of the actuator assignment, from
+        the tendons' routing (``kmfjax.sim.robots.tdcr.tdcr_assignment``); ``None``: measured
+        (``assignment``).
     """
 
     name: str
@@ -35,6 +43,8 @@ class Robot:
     sites: tuple[str, ...]
     joints: tuple[str, ...]
     actuator: str = "position"
+    drives: str = "joints"
+    routing: Mapping[str, tuple[float, ...]] | None = None
 
     @property
     def n_joints(self) -> int:
@@ -49,14 +59,26 @@ class Robot:
         return np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, s) for s in self.sites])
 
     @property
+    def n_actuators(self) -> int:
+        """``m``, the length of a command (``n_joints`` too: one actuator per entry of ``joints``)."""
+        return len(self.joints)
+
+    @property
     def qpos_adr(self) -> np.ndarray:
-        """qpos address of each actuated joint, ``(m,)``."""
+        """qpos address of each actuated joint, ``(m,)`` (zeros for a tendon robot: no joint is commanded)."""
+        if self.drives == "tendons":
+            return np.zeros(len(self.joints), dtype=int)
         ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joints]
         return np.array([self.model.jnt_qposadr[i] for i in ids])
 
     @property
     def joint_range(self) -> np.ndarray:
-        """``(m, 2)`` joint ranges; unlimited joints get ``[-inf, inf]``."""
+        """``(m, 2)`` command ranges: the joint ranges (unlimited joints get ``[-inf, inf]``), or for a
+        tendon robot its actuators' ``ctrlrange``."""
+        if self.drives == "tendons":
+            lim = self.model.actuator_ctrllimited.astype(bool)
+            cr = np.array(self.model.actuator_ctrlrange, dtype=float)
+            return np.where(lim[:, None], cr, np.array([-np.inf, np.inf]))
         out = []
         for j in self.joints:
             i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
@@ -65,7 +87,16 @@ class Robot:
         return np.array(out, dtype=float)
 
     def assignment(self) -> np.ndarray:
-        """``S (n, m)``: 1 where actuated joint ``j`` moves control point ``i`` (read from the model)."""
+        """``S (n, m)``: 1 where actuator ``j`` moves control point ``i``.
+
+        Joint robots: read from the model's kinematics. Tendon robots: from the routing where the robot has
+        one (``routing``), else measured: the settled poses (C MuJoCo) after each actuator's command is
+        raised by a tenth of its range from the middle of the range's lower half.
+        """
+        if self.drives == "tendons":
+            if self.routing is not None:
+                return np.array([self.routing[s] for s in self.sites], dtype=float)
+            return _measured_tendon_assignment(self)
         model = self.model
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
@@ -101,6 +132,35 @@ class Robot:
         return data.site_xpos[ids].copy(), data.site_xmat[ids].reshape(-1, 3, 3).copy()
 
 
+def settle_host(model: mujoco.MjModel, ctrl, steps: int = 400, data: mujoco.MjData | None = None) -> mujoco.MjData:
+    """C MuJoCo: from rest at ``qpos0`` (or from ``data``), command ``ctrl`` and step ``steps`` times;
+    the returned data's site poses are those of the final state. For tests and host-side measurements."""
+    if data is None:
+        data = mujoco.MjData(model)
+    data.ctrl[:] = np.asarray(ctrl, dtype=float)
+    for _ in range(int(steps)):
+        mujoco.mj_step(model, data)
+    mujoco.mj_kinematics(model, data)
+    return data
+
+
+def _measured_tendon_assignment(robot: Robot) -> np.ndarray:
+    jr = robot.joint_range
+    lo = np.where(np.isfinite(jr[:, 0]), jr[:, 0], -1.0)
+    hi = np.where(np.isfinite(jr[:, 1]), jr[:, 1], 1.0)
+    u0 = lo + 0.25 * (hi - lo)
+    ids = robot.site_ids
+    base = settle_host(robot.model, u0)
+    p0 = base.site_xpos[ids].copy()
+    S = np.zeros((len(ids), robot.n_joints))
+    for j in range(robot.n_joints):
+        u = u0.copy()
+        u[j] += 0.1 * (hi[j] - lo[j])
+        d = settle_host(robot.model, u)
+        S[:, j] = np.linalg.norm(d.site_xpos[ids] - p0, axis=1) > 1e-6
+    return S
+
+
 def _validated(robot: Robot) -> Robot:
     model = robot.model
     if model.nu == 0:
@@ -116,19 +176,33 @@ def _validated(robot: Robot) -> Robot:
             raise ValueError(
                 f"robot {robot.name!r} has no site named {s!r}; its sites are {sorted(known)}"
             )
-    # Every control point must be moved by some actuated joint.
+    # Every control point must be moved by some actuator.
     moved = robot.assignment().any(axis=1)
+    what = "actuated joint" if robot.drives == "joints" else "actuator"
     for s, ok in zip(robot.sites, moved):
         if not ok:
-            raise ValueError(f"robot {robot.name!r}: no actuated joint moves control-point site {s!r}")
+            raise ValueError(f"robot {robot.name!r}: no {what} moves control-point site {s!r}")
     return robot
+
+
+def _actuated(model: mujoco.MjModel) -> tuple[tuple[str, ...], str]:
+    """``(names, drives)``: what the actuators drive (all joints, or all tendons)."""
+    tendon = int(mujoco.mjtTrn.mjTRN_TENDON)
+    kinds = {int(t) for t in model.actuator_trntype}
+    if kinds == {tendon}:
+        return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TENDON, int(model.actuator_trnid[a, 0]))
+                     or f"tendon#{model.actuator_trnid[a, 0]}" for a in range(model.nu)), "tendons"
+    if tendon in kinds:
+        raise ValueError("the actuators drive both joints and tendons; a robot's actuators drive joints or tendons")
+    return _actuated_joints(model), "joints"
 
 
 def _actuated_joints(model: mujoco.MjModel) -> tuple[str, ...]:
     names = []
     for a in range(model.nu):
         if model.actuator_trntype[a] != int(mujoco.mjtTrn.mjTRN_JOINT):
-            raise ValueError(f"actuator {a} does not act on a joint; only joint actuators are supported")
+            raise ValueError(f"actuator {a} acts on neither a joint nor a tendon; only joint and tendon actuators "
+                             "are supported")
         j = model.actuator_trnid[a, 0]
         jtype = model.jnt_type[j]
         if jtype not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
@@ -143,19 +217,22 @@ def _actuator_kind(model: mujoco.MjModel) -> str:
     return "position" if biased else "motor"
 
 
-def from_xml(xml: str, sites: Sequence[str], name: str = "robot") -> Robot:
-    """A ``Robot`` from MJCF text; ``sites`` are the control points (validated)."""
+def from_xml(xml: str, sites: Sequence[str], name: str = "robot", routing=None) -> Robot:
+    """A ``Robot`` from MJCF text; ``sites`` are the control points (validated); ``routing``: see ``Robot``."""
     try:
         model = mujoco.MjModel.from_xml_string(xml)
     except ValueError as e:
         raise ValueError(f"robot {name!r}: the MJCF does not compile: {e}") from None
+    names, drives = _actuated(model)
     robot = Robot(
         name=name,
         xml=xml,
         model=model,
         sites=tuple(sites),
-        joints=_actuated_joints(model),
+        joints=names,
         actuator=_actuator_kind(model),
+        drives=drives,
+        routing=routing,
     )
     return _validated(robot)
 
@@ -174,12 +251,14 @@ def load(path, sites: Sequence[str], name: str | None = None) -> Robot:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as e:
         raise ValueError(f"MJCF file {str(path)!r} does not parse: {e}") from None
+    names, drives = _actuated(model)
     robot = Robot(
         name=name or path.stem,
         xml=path.read_text(),
         model=model,
         sites=tuple(sites),
-        joints=_actuated_joints(model),
+        joints=names,
         actuator=_actuator_kind(model),
+        drives=drives,
     )
     return _validated(robot)

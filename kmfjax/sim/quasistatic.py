@@ -1,0 +1,81 @@
+"""The quasi-static plant's physics: after each command the robot settles.
+
+A robot whose actuators do not drive joints (a tendon-driven continuum robot) has no joint vector a
+command sets; its pose is where the physics comes to rest under the command. ``settle`` runs MJX
+physics steps (``mjx.step``, the robot's own integrator and timestep) with ``ctrl = command`` until
+every joint's speed is below ``tol`` (rad/s, or m/s for slides) or ``max_steps`` steps are done, and
+says whether it settled. Both bounds are data (``Plant.substeps``, ``Plant.settle_tol``), so plants
+that differ only in them share one compiled program. Under ``vmap`` the loop runs until the last
+episode of the batch has settled; an episode that settled earlier no longer changes.
+
+``settled_jacobian`` is the true model's Jacobian of the settled control-point poses with respect to
+the actuators, by forward finite differences through the settle (from the current state, a fixed
+number of steps for every column, so the columns see the same residual motion): what the model-based
+DLS baseline uses on such a robot. ``kmfjax.sim.plant`` calls these; they take an ``mjx.Model`` and
+``mjx.Data``, not a ``Plant``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from kmfjax.sim._mjx import mjx
+
+__all__ = ["settle", "HOME_FACTOR", "FD_STEP", "settled_jacobian"]
+
+#: ``reset`` (and the targets) settle from the straight robot for this many times ``max_steps``.
+HOME_FACTOR = 8
+
+#: The finite-difference step of ``settled_jacobian``, as a fraction of each actuator's range width.
+FD_STEP = 1e-3
+
+
+def _speed(d) -> jax.Array:
+    return jnp.max(jnp.abs(d.qvel)) if d.qvel.shape[0] else jnp.zeros((), d.qvel.dtype)
+
+
+def settle(model, data, ctrl, max_steps, tol, min_steps=1):
+    """``(data, settled)``: ``data`` after physics steps with ``ctrl`` until ``max|qvel| < tol`` (at least
+    ``min_steps``, at most ``max_steps`` steps), its site poses those of the final state; ``settled`` is
+    ``max|qvel| < tol`` at the end. ``tol = 0`` runs exactly ``max_steps`` steps."""
+    data = data.replace(ctrl=jnp.asarray(ctrl, data.ctrl.dtype))
+
+    def more(carry):
+        i, d = carry
+        return (i < max_steps) & ((i < min_steps) | (_speed(d) >= tol))
+
+    def step(carry):
+        i, d = carry
+        return i + 1, mjx.step(model, d)
+
+    _, data = jax.lax.while_loop(more, step, (jnp.zeros((), jnp.int32), data))
+    data = mjx.kinematics(model, data)
+    return data, _speed(data) < tol
+
+
+def settled_jacobian(model, data, ctrl, ctrl_range, site_ids, steps):
+    """``(6 n, m)``: d(settled pose)/d(command) at command ``ctrl (m,)`` from the state ``data``.
+
+    Rows per point: d(position)/du (3) and the world-frame rotation vector per unit command (3), as
+    ``kmfjax.sim.plant.jacobian``'s. Column ``j`` settles ``steps`` steps from ``data`` with command
+    ``ctrl + h_j e_j`` and with ``ctrl``, and divides the difference by ``h_j = FD_STEP * width_j`` (``-h_j``
+    where ``+h_j`` would leave the range).
+    """
+    m = ctrl.shape[0]
+    width = jnp.where(jnp.isfinite(ctrl_range[:, 1] - ctrl_range[:, 0]), ctrl_range[:, 1] - ctrl_range[:, 0], 1.0)
+    h = FD_STEP * width
+    h = jnp.where(ctrl + h > ctrl_range[:, 1], -h, h)
+
+    def pose(u):
+        d, _ = settle(model, data, u, steps, 0.0)
+        return d.site_xpos[site_ids], d.site_xmat[site_ids].reshape(-1, 3, 3)
+
+    p0, R0 = pose(ctrl)
+    ps, Rs = jax.vmap(pose)(ctrl[None, :] + jnp.diag(h))  # (m, n, 3), (m, n, 3, 3)
+    dp = (ps - p0[None]) / h[:, None, None]
+    dR = jnp.einsum("jnab,ncb->jnac", Rs, R0)  # R_j R0^T
+    w = 0.5 * jnp.stack([dR[..., 2, 1] - dR[..., 1, 2], dR[..., 0, 2] - dR[..., 2, 0],
+                         dR[..., 1, 0] - dR[..., 0, 1]], axis=-1) / h[:, None, None]
+    J = jnp.concatenate([dp, w], axis=-1)  # (m, n, 6)
+    return jnp.transpose(J, (1, 2, 0)).reshape(-1, m)
