@@ -7,6 +7,8 @@
     python experiments/bench.py --memory 1000,10000      # also: peak RSS of runs of 1,000 and 10,000 episodes
     python experiments/bench.py --startup 64             # only: process start-up, cold and warm, and a sigma sweep
     python experiments/bench.py --online                 # only: kmfjax.online's per-step latency (1, 3, 5 points)
+    python experiments/bench.py --plants kinematic,quasistatic --batches 1024 --reference 0 --split-batch 0
+                                                         # the quasi-static plant (tdcr2) beside the kinematic
     python experiments/bench.py --controllers kmf,kmf_paper --plants kinematic --reference 0 --split-batch 0
                                                          # per-step cost of controller configs side by side
 
@@ -74,6 +76,10 @@ def peak_memory_mb() -> float:
     if stats and "peak_bytes_in_use" in stats:
         return stats["peak_bytes_in_use"] / 2**20
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+#: The overrides that make the workload a tendon robot's, for the quasi-static plant.
+TENDON_WORKLOAD = ["robot=tdcr2", "task=random_tdcr", "arrangement=robot_sites"]
 
 
 def workload(overrides, episodes: int):
@@ -302,7 +308,10 @@ def main(argv=None):
     def sweep_plant(plant, controller=controllers[0]):
         sizes = batches if plant == "kinematic" else other
         name, *more = controller.split("+")  # "kmf+controller.k=12": a controller config with overrides
-        cfg, p, c, key = workload([f"plant={plant}", f"controller={name}", *more, *extra], max(sizes))
+        # The quasi-static plant serves tendon robots only: its workload is tdcr2's (2 points, 6 tendons,
+        # random settled targets), the same controller and budget.
+        robot = TENDON_WORKLOAD if plant == "quasistatic" else []
+        cfg, p, c, key = workload([f"plant={plant}", f"controller={name}", *robot, *more, *extra], max(sizes))
         for B in sizes:
             r = {"plant": plant, "controller": controller, **time_batch(p, c, key, B)}
             rows.append(r)
@@ -368,6 +377,12 @@ def main(argv=None):
     with pd.option_context("display.width", 200, "display.max_columns", 20, "display.float_format", "{:.4g}".format):
         print("\nBatch sweep (one chunk of B episodes; compile = first call - second call):")
         print(sweep.to_string(index=False))
+        if {"kinematic", "quasistatic"} <= set(sweep["plant"]):
+            w = sweep[sweep["controller"] == controllers[0]].pivot(index="batch", columns="plant", values="iterations/s")
+            w["kinematic / quasistatic"] = w["kinematic"] / w["quasistatic"]
+            print("\nPer-iteration cost of the quasi-static plant (tdcr2, settles of up to plant.substeps physics "
+                  "steps) beside the kinematic plant (continuum9, one forward kinematics): iterations/s")
+            print(w.dropna().to_string())
     return sweep, split
 
 

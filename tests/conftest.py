@@ -102,7 +102,7 @@ def _multirun(overrides, sweep_dir):
 # modules whose tests each compile their own configuration. The experiment and
 # notebook tests share the session's runs.
 _SPLIT_MODULES = {"test_engine"}
-_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs"}
+_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs", "test_continuum": "runs"}
 
 
 # The longest groups first, so that the workers finish together (measured: each baseline
@@ -147,6 +147,23 @@ def pytest_collection_modifyitems(config, items):
 
 
 COMPARE = ["controller=kmf", "scenario=nominal,tracker_noise"]
+
+#: The default suite's one run on a tendon-driven continuum robot (tests/test_continuum.py, notebook 06): KMF on
+#: tdcr2, 8 targets, the experiment's own budget (150) and sigma (0.03), traced.
+CONTINUUM = ["experiment=continuum", "controller=kmf", "robot=tdcr2", "scenario=nominal", "episodes=8",
+             "engine.chunk_size=8", "engine.trace=true", "progress=false"]
+
+
+@pytest.fixture(scope="session")
+def continuum_run(runs_root):
+    """``runs_root/continuum``: the ``CONTINUUM`` run (its programs compile once, about 2.5 min on 2 cores)."""
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
+
+    out = runs_root / "continuum"
+    if not (out / "episodes.parquet").is_file():
+        experiment.run(compose(CONTINUUM), out)
+    return out
 
 
 @pytest.fixture(scope="session")

@@ -18,7 +18,8 @@ NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.py"))
 
 
 def test_the_notebooks_exist():
-    assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines", "05_diagnostics"]
+    assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines", "05_diagnostics",
+                     "06_continuum"]
 
 
 def test_parameters_come_from_the_environment_and_a_file(tmp_path, capsys):
@@ -83,7 +84,7 @@ def _with_parameters(nb, params: dict):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, noise_run, tmp_path):
+def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, noise_run, continuum_run, tmp_path):
     nb = jupytext.read(NOTEBOOKS / f"{name}.py")
     assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
     params = {"DATA": str(runs_root), "EPISODES": 2}
@@ -94,6 +95,8 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
         params["NOISE_SWEEP"] = NOISE
     if name == "05_diagnostics":
         params["RUN"] = "robustness"  # the fixtures' traced robustness run (tests/conftest.py SMALL)
+    if name == "06_continuum":
+        params["MULTIRUN"] = False  # the fixtures' one traced KMF run on tdcr2 (tests/conftest.py CONTINUUM)
     nb = _with_parameters(nb, params)
     for old in _figures(runs_root, name):  # those of an earlier test of the same notebook
         old.unlink()

@@ -285,15 +285,15 @@ def controller_label(cfg) -> str:
     return str(cfg.controller.get("label") or cfg.controller.name)
 
 
-def _merged(spec: dict, changes: dict, key: str) -> dict:
-    """``spec`` with ``changes`` merged in (a mapping into the spec's own mapping, key by key); a key the spec
-    does not have fails naming it."""
+def _merged(spec: dict, changes: dict, key: str, top: bool = True) -> dict:
+    """``spec`` with ``changes`` merged in (a mapping into the spec's own mapping, key by key); a top-level key
+    that no robot spec has fails naming it (the keys inside a mapping are checked by the robot's own parser)."""
     out = dict(spec)
     for k, v in changes.items():
-        if isinstance(v, Mapping) and isinstance(spec.get(k), Mapping):
-            out[k] = _merged(dict(spec[k]), dict(v), f"{key}.{k}")
-        elif k not in robots.registry.SPEC_KEYS and "." not in key:
+        if top and k not in robots.registry.SPEC_KEYS:
             _fail(f"{key}.{k}", f"is not a key of a robot spec; allowed: {sorted(robots.registry.SPEC_KEYS)}")
+        if isinstance(v, Mapping) and isinstance(spec.get(k), Mapping):
+            out[k] = _merged(dict(spec[k]), dict(v), f"{key}.{k}", top=False)
         else:
             out[k] = list(v) if isinstance(v, tuple) else v
     return out

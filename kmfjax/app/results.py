@@ -106,6 +106,10 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     qrep = np.repeat(q.reshape(B * T, -1), n, axis=0)
     for j in range(q.shape[-1]):
         df[f"q{j}"] = qrep[:, j]
+    if "qpos" in tr:  # a quasi-static plant's backbone (MuJoCo qpos), for pictures
+        qp = np.repeat(np.asarray(tr["qpos"]).reshape(B * T, -1), n, axis=0)
+        for j in range(qp.shape[-1]):
+            df[f"qpos{j}"] = qp[:, j]
     return df
 
 

@@ -21,6 +21,8 @@ template: |
     far           6000 episodes, a sweep (-m): far targets, kmf, broyden, dls x 2 target ranges
     noise_sweep   15000 episodes, a sweep (-m): tracker noise 0..3 mm, kmf, broyden, dls x 5 levels
     compare       40000 episodes, a sweep (-m): 4 controllers x 10 scenarios (noise, dropouts, servos, ...)
+    continuum     56000 episodes, a sweep (-m): tendon-driven continuum robots, 4 controllers x tdcr2, tdcr3 x 7 scenarios
+    continuum_points  3000 episodes: tdcr3, 1, 2 and 3 control points on the same targets (paired)
 
   == The keys most often set ==
     episodes=N         episodes per cell (a cell: one arrangement x joint count x task)

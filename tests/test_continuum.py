@@ -1,0 +1,90 @@
+"""Tendon-driven continuum robots in runs: the plan (plant, scenarios) and the default suite's KMF run on tdcr2.
+
+The physics, the generator and the Jacobian are tests/test_tdcr.py's."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import CONTINUUM
+
+import kmfjax
+from kmfjax.app.plan import plan
+from kmfjax.app.schema import ConfigError
+from kmfjax.sim.plant import make_plant
+
+
+def test_a_tendon_robot_needs_the_quasistatic_plant():
+    with pytest.raises(ConfigError, match=r"^plant\.mode: 'kinematic' cannot serve robot 'tdcr2'.*plant=quasistatic"):
+        plan(kmfjax.compose(["robot=tdcr2", "task=random_tdcr"]))
+    with pytest.raises(ConfigError, match=r"^plant\.mode: 'quasistatic' serves robots whose actuators are not joints"):
+        plan(kmfjax.compose(["plant=quasistatic"]))
+    with pytest.raises(ConfigError, match=r"^plant\.kp: applies to joint robots"):
+        plan(kmfjax.compose(["experiment=continuum", "plant.kp=10"]))
+
+
+@pytest.mark.parametrize("scenario, key, value, mid", [
+    ("tdcr_payload", "payload", 0.02, False), ("tdcr_payload_mid", "payload", 0.02, True),
+    ("tdcr_stiffness", "stiffness", 0.14, False), ("tdcr_sideways", "gravity", [9.81, 0.0, 0.0], False),
+    ("tdcr_tendon_stretch", "offsets", [-0.2], True)])
+def test_a_scenario_changes_the_true_robot_and_not_the_model(scenario, key, value, mid):
+    p = plan(kmfjax.compose(["experiment=continuum", f"scenario={scenario}", "controller=dls"]))
+    arr = next(iter(p.robots))
+    true = (p.after if mid else p.robots)[arr]
+    assert true.spec["tdcr"][key] == value
+    assert p.models[arr].spec["tdcr"].get(key) != value  # DLS believes in the nominal robot
+    assert bool(p.after) == mid
+    # The change is in the plant's arrays (which a mid-episode change switches), not in its static metadata.
+    a, b = make_plant(p.models[arr], p.plant), make_plant(true, p.plant)
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb
+    assert any(not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+
+
+def test_a_scenario_key_that_no_robot_spec_has_fails_naming_it():
+    with pytest.raises(ConfigError, match=r"^scenario\.robot\.tdcx: is not a key of a robot spec"):
+        plan(kmfjax.compose(["experiment=continuum", "+scenario.robot.tdcx.payload=0.1"]))
+    with pytest.raises(ConfigError, match=r"robot\.tdcr\.payloads: unknown key"):
+        plan(kmfjax.compose(["experiment=continuum", "+scenario.robot.tdcr.payloads=0.1"]))
+
+
+def test_kmf_reaches_most_tdcr2_targets(continuum_run):
+    """The issue's floor: KMF on tdcr2 reaches at least 6 of 8 random settled targets within the budget (150) at
+    sigma 0.03 (8 of 8 on this 2-core machine), every step settled or counted."""
+    df = pd.read_parquet(continuum_run / "episodes.parquet")
+    assert len(df) == 8 and set(df["robot"]) == {"tdcr2"} and set(df["n_points"]) == {2}
+    assert int(df["success"].sum()) >= 6, df[["episode", "success", "steps", "failure_reason"]]
+    assert (df.loc[df["success"], "final_dist_max"] < 0.03).all()
+    assert "unsettled_steps" in df and (df["unsettled_steps"] >= 0).all()
+    # The targets are commands within the actuators' ranges (the random_tdcr task), the start is home.
+    tq = df[[f"target_q{j}" for j in range(6)]].to_numpy()
+    assert np.all((tq >= 0.0) & (tq <= 2.0)) and np.ptp(tq, axis=0).min() > 0
+    steps = pd.read_parquet(continuum_run / "steps.parquet")
+    assert {f"qpos{j}" for j in range(40)} <= set(steps.columns)  # the backbone (10 ball joints), for pictures
+    assert f"qpos40" not in steps.columns
+
+
+@pytest.mark.slow
+def test_probe_discovery_finds_the_routing_assignment_and_dls_reaches_its_targets(tmp_path):
+    """KMF's probe discovery (``kmf_probe``) finds the S the routing gives (every tendon moves every section end:
+    a tendon bends every section it runs through), and the model-based oracle (DLS on the settled poses' true
+    Jacobian) reaches >= 95% of a small batch: the targets are reachable. About 8 min on 2 cores."""
+    from kmfjax.app import experiment
+    from kmfjax.app.cells import cell_inputs
+    from kmfjax.engine.rollout import run_episodes
+
+    small = [o for o in CONTINUUM if not o.startswith(("controller=", "engine.trace"))]
+    p = plan(kmfjax.compose([*small, "controller=kmf_probe"]))
+    key = jax.random.key(p.seed)
+    c = cell_inputs(p, p.cells[0], key)
+    assert c.S.shape == (2, 6) and c.S.all()  # the routing's
+    res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine)
+    assert int(res["success"].sum()) >= 6
+    assert (res["discovery_steps"] == 12).all()  # two probes an actuator
+    np.testing.assert_array_equal(res["S"], np.broadcast_to(c.S, res["S"].shape))  # probes found the routing's S
+    experiment.run(kmfjax.compose([*small, "controller=dls", "episodes=20", "engine.chunk_size=20"]), tmp_path / "dls")
+    dls = pd.read_parquet(tmp_path / "dls" / "episodes.parquet")
+    assert dls["success"].mean() >= 0.95, dls[["episode", "success", "steps", "failure_reason"]]
