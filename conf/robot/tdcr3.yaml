@@ -1,6 +1,12 @@
 # A tendon-driven continuum robot: 3 sections of 5 disks (0.3 m), a ball joint between disks,
 # 3 tendons a section at 120 degrees (9 tendon-length servos), gravity along -z
 # (kmfjax.sim.robots.tdcr). Runs on the quasi-static plant: plant=quasistatic.
+# Measured (python experiments/tdcr_properties.py --robot tdcr3 --samples 200: C MuJoCo, 400 random commands
+# of task=random_tdcr's range): the tip moves 177 mm from home (median; max 305 mm) and turns 28 degrees
+# (max 67); a settle from straight takes 30 physics steps (median; p95 83, max 276) and one of 0.05 on
+# every actuator from a settled pose 23.5 (p95 83, max 124); an affine model of the settled poses misses
+# by 0.092 in dq_dist (median, max over the 3 points; p90 0.179; 42 mm, 10.4 degrees), three times
+# sigma 0.03; none blew up. (continuum9, a rigid chain, measured the same way: 0.089.)
 name: tdcr3
 tdcr:
   sections: 3

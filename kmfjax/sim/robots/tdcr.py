@@ -8,8 +8,8 @@ backbone bends at the midpoint: a pair of hinges (``joint: hinge2``, about x and
 ``disk_radius`` and mass ``disk_mass``; ``payload`` (kg) is added to the last disk.
 
 Each section has ``tendons`` tendons (3 at 120 degrees or 4 at 90), at ``routing_radius`` from the
-backbone; section ``k``'s tendons are turned by ``k * 180 / tendons`` degrees so that no two sections
-share a hole. A tendon runs from the base through every disk of the sections below its own and of
+backbone; section ``k``'s tendons (0-based) are turned by ``k * 360 / (tendons * sections)`` degrees, so
+that no two sections share a hole. A tendon runs from the base through every disk of the sections below its own and of
 its own, and ends at its section's last disk (a MuJoCo spatial tendon through a site on every disk).
 
 Actuators (``ctrl``, ``m = sections * tendons`` of them, section by section):
@@ -154,7 +154,7 @@ def parse_tdcr(node: Mapping) -> TDCRSpec:
 
 def _angle(spec: TDCRSpec, section: int, tendon: int) -> float:
     """Angle (rad, about z from x) of tendon ``tendon`` of section ``section`` (both 0-based)."""
-    return 2 * math.pi * tendon / spec.tendons + section * math.pi / spec.tendons
+    return 2 * math.pi * tendon / spec.tendons + section * 2 * math.pi / (spec.tendons * spec.sections)
 
 
 def tdcr_sites(spec: TDCRSpec) -> list[str]:
