@@ -1,4 +1,5 @@
-"""kmfjax-render: frames of a traced episode (matplotlib backend), GIF output, clear refusals."""
+"""kmfjax-render: frames of a traced episode (matplotlib backend), GIF output, clear refusals; a TDCR
+episode (backbone, disks, tendons) from a tiny synthetic run."""
 
 from __future__ import annotations
 
@@ -110,3 +111,106 @@ def test_the_mujoco_backend_renders_where_egl_is_available(traced_run):
         pytest.skip(f"no OpenGL context here: {out['no_gl'][:120]}")
     assert out["shape"] == [72, 96, 3] and out["n"] >= 2
     assert min(out["magenta"]) > 0 and out["changed"] > 0.001
+
+
+# A tendon-driven continuum robot: a tiny synthetic traced run (no experiment is run), its backbones
+# from C MuJoCo's settle under each step's command, as the quasi-static plant's trace keeps them.
+TDCR_COMMANDS = np.array([[0.1] * 6, [0.8, 0.0, 0.0, 0.1, 0.1, 0.1], [1.5, 0.0, 0.0, 1.5, 0.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def tdcr_run(tmp_path_factory):
+    import pandas as pd
+    from omegaconf import OmegaConf
+
+    from kmfjax.app.cli import compose
+    from kmfjax.app.plan import plan
+    from kmfjax.sim.robots.robot import settle_host
+
+    out = tmp_path_factory.mktemp("render_tdcr") / "tdcr2"
+    out.mkdir()
+    p = plan(compose(["experiment=continuum", "robot=tdcr2", "controller=kmf", "episodes=1", "progress=false"]))
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(dict(p.config))))
+    robot = next(iter(p.robots.values()))
+    assert robot.drives == "tendons"
+    m, names = robot.n_joints, list(robot.sites)
+    rows = []
+    for step, u in enumerate(TDCR_COMMANDS):
+        qpos = settle_host(robot.model, u, 400).qpos
+        for i, nm in enumerate(names):
+            rows.append({"episode": 0, "cell": 0, "step": step, "point": nm, "distance": 0.1 / (step + 1) + 0.01 * i,
+                         "phase": "exploration", **{f"q{j}": u[j] for j in range(m)},
+                         **{f"qpos{j}": v for j, v in enumerate(qpos)}})
+    pd.DataFrame(rows).to_parquet(out / "steps.parquet")
+    pd.DataFrame([{"episode": 0, "cell": 0, "steps": len(TDCR_COMMANDS) - 1,
+                   **{f"target_q{j}": TDCR_COMMANDS[-1][j] for j in range(m)}}]).to_parquet(out / "episodes.parquet")
+    return out, robot
+
+
+def _near(frame, rgb, tol=24):
+    return int(np.sum(np.all(np.abs(frame.astype(int) - rgb) <= tol, axis=-1)))
+
+
+def test_a_tdcr_is_drawn_from_its_backbone_with_its_tendons(tdcr_run):
+    from kmfjax.app import render_tdcr
+
+    run, robot = tdcr_run
+    # The geometry: the straight robot stands 0.2 m on the origin, every tendon ends at its section's end.
+    straight = render_tdcr.shape(robot, np.zeros(robot.model.nq))
+    assert np.allclose(straight.backbone[0], 0) and np.isclose(straight.backbone[-1, 2], 0.2)
+    assert len(straight.disks) == 10 and sorted(k for k, _ in straight.tendons) == [0, 0, 0, 1, 1, 1]
+    for k, path in straight.tendons:
+        assert np.isclose(path[-1, 2], straight.points[k, 2]) and np.isclose(path[0, 2], 0)
+        assert np.allclose(np.linalg.norm(path[:, :2], axis=1), 0.008)  # the routing radius, on the straight robot
+    imgs = render.frames(run, size=(240, 180))
+    assert len(imgs) == len(TDCR_COMMANDS) + 1 and all(f.shape == (180, 240, 3) for f in imgs)
+    plot = [f[: int(0.9 * 180)] for f in imgs]  # above the colour key along the bottom edge
+    assert all(_magenta(f) > 0 for f in plot)
+    tendon = [[_near(f, render_tdcr.SECTION_RGB[k]) for k in (0, 1)] for f in plot]
+    assert all(sum(n) > 50 for n in tendon)  # the tendons in every frame, in their sections' colours,
+    assert all(n[0] > 10 for n in tendon[2:])  # section 1's too where the bend shows them (straight,
+    # section 2's run in front of them)
+    assert np.mean(np.any(plot[1] != plot[3], axis=-1)) > 0.01  # straight (home) and bent differ
+    assert np.mean(np.any(plot[0] != plot[1], axis=-1)) < np.mean(np.any(plot[1] != plot[3], axis=-1))
+
+
+def test_a_tdcr_run_without_backbones_is_refused_in_one_line(tdcr_run, tmp_path, capsys):
+    import pandas as pd
+
+    run, _ = tdcr_run
+    bare = tmp_path / "no_qpos"
+    bare.mkdir()
+    for name in ("config.yaml", "episodes.parquet"):
+        shutil.copy(run / name, bare / name)
+    st = pd.read_parquet(run / "steps.parquet")
+    st.drop(columns=[c for c in st.columns if c.startswith("qpos")]).to_parquet(bare / "steps.parquet")
+    with pytest.raises(ValueError, match=r"drives tendons.*no backbone columns \(qpos0\.\.qpos"):
+        render.frames(bare)
+    assert render.main([str(bare), "--out", str(tmp_path / "x.gif")]) == 2
+    err = capsys.readouterr().err
+    assert "qpos0" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_mujoco_backend_draws_a_tdcr_where_egl_is_available(tdcr_run):
+    """MuJoCo draws the tendons itself once the backbone's qpos is set; skipped without OpenGL."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
+            "try:\n"
+            "    f = render.frames(sys.argv[1], size=(96, 72), backend='mujoco')\n"
+            "except RuntimeError as e:\n"
+            "    print(json.dumps({'no_gl': str(e)})); sys.exit(0)\n"
+            "m = [int(np.sum(np.all(np.abs(x.astype(int) - render.TARGET_RGB) <= 40, -1))) for x in f]\n"
+            "print(json.dumps({'n': len(f), 'magenta': m, 'changed': float(np.mean(f[1] != f[-1]))}))\n")
+    done = subprocess.run([sys.executable, "-c", code, str(tdcr_run[0])], env={**os.environ, "MUJOCO_GL": "egl"},
+                          capture_output=True, text=True, timeout=300)
+    if done.returncode < 0:
+        pytest.skip(f"the OpenGL stack crashed (signal {-done.returncode}): {done.stderr[-300:]}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    if "no_gl" in out:
+        pytest.skip(f"no OpenGL context here: {out['no_gl'][:120]}")
+    assert out["n"] == len(TDCR_COMMANDS) + 1 and min(out["magenta"]) > 0 and out["changed"] > 0.001

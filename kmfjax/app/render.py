@@ -9,6 +9,14 @@ Each frame shows the arm at one step (frame 0: the start, the robot's home; fram
 a magenta marker, ``TARGET_RGB``), the step number, the controller's phase and every point's
 distance to its target as the controller saw it.
 
+A robot whose actuators drive tendons (a TDCR, ``Robot.drives == "tendons"``): its ``q*`` columns are
+actuator commands, not a pose, so a frame's pose is the robot's whole MuJoCo qpos, the backbone a
+traced quasi-static run keeps (``qpos*`` columns; a run without them is refused). The matplotlib
+backend then draws the backbone through the disks (base to tip), each disk as a ring in its plane and
+every tendon through its routing sites, coloured by section, with the control points and the targets
+as above, in a box of the episode's proportions rather than a cube (``kmfjax.app.render_tdcr``); the
+start and the targets are the poses it settles at under the home and the target commands.
+
 Backends:
 
 - ``matplotlib`` (default): the links drawn in 3D from the joint positions through C MuJoCo's
@@ -18,7 +26,8 @@ Backends:
 - ``mujoco``: MuJoCo's offscreen renderer (``mujoco.Renderer``): needs an OpenGL context, EGL on a
   GPU machine (``MUJOCO_GL=egl``) or OSMesa (``MUJOCO_GL=osmesa``); without one it says what to
   install (checked here with Mesa's software EGL on a CPU machine). The targets are unlit magenta
-  spheres; the text is drawn over the image with Pillow.
+  spheres; the text is drawn over the image with Pillow. A TDCR's tendons are MuJoCo's own, widened
+  and coloured by section.
 """
 
 from __future__ import annotations
@@ -39,7 +48,8 @@ TARGET_RGB = (255, 0, 255)
 
 
 def _episode(run_dir: Path, episode: int, cell: int):
-    """``(robot, q (T+1, m), phases (T,), dist (T, n), point names, target poses (n, 4, 4))``."""
+    """``(robot, q (T+1, m), phases (T,), dist (T, n), point names, target poses (n, 4, 4), row)``; a tendon
+    robot's ``q`` is its whole qpos ``(T+1, nq)``."""
     steps_file, episodes_file = run_dir / "steps.parquet", run_dir / "episodes.parquet"
     if not episodes_file.is_file():
         raise FileNotFoundError(f"{run_dir} is not a finished run (no episodes.parquet)")
@@ -67,19 +77,34 @@ def _episode(run_dir: Path, episode: int, cell: int):
     per_step = st[st["point"] == names[0]].sort_values("step")
     T = int(row["steps"]) + 1  # the steps taken and the judging one
     T = min(T, len(per_step))
-    q = np.vstack([np.asarray(robot.home, float)[None], per_step[qcols].to_numpy(float)[:T]])
     phases = per_step["phase"].astype(str).to_numpy()[:T]
     dist = np.stack([st[st["point"] == nm].sort_values("step")["distance"].to_numpy(float)[:T] for nm in names], 1)
     target_q = np.asarray([row[f"target_q{j}"] for j in range(m)], float)
+    if robot.drives == "tendons":  # commands are not a pose: the traced backbone (qpos*)
+        from kmfjax.app import render_tdcr
+        from kmfjax.sim.quasistatic import HOME_FACTOR
+
+        q, target_q = render_tdcr.episode_qpos(robot, per_step, T, robot.home, target_q,
+                                               HOME_FACTOR * p.plant.substeps, run_dir)
+    else:
+        q = np.vstack([np.asarray(robot.home, float)[None], per_step[qcols].to_numpy(float)[:T]])
     return robot, q, phases, dist, names, _site_transforms(robot, target_q), row
 
 
+def _set_pose(robot, data, q):
+    """``data.qpos`` at ``q``: the actuated joints, or a tendon robot's whole qpos."""
+    if robot.drives == "tendons":
+        data.qpos[:] = q
+    else:
+        data.qpos[np.asarray(robot.qpos_adr)] = q
+
+
 def _kinematics(robot, q):
-    """C MuJoCo's ``MjData`` of ``robot`` at joint positions ``q`` (kinematics only)."""
+    """C MuJoCo's ``MjData`` of ``robot`` at joint positions ``q`` (a tendon robot's qpos; kinematics only)."""
     import mujoco
 
     data = mujoco.MjData(robot.model)
-    data.qpos[np.asarray(robot.qpos_adr)] = q
+    _set_pose(robot, data, q)
     mujoco.mj_kinematics(robot.model, data)
     return data
 
@@ -112,23 +137,38 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
 
     w, h = size
     # One view for the whole episode: a cube around the base, the arm's path and the targets.
-    chains = [_chain(robot, qi) for qi in q]
-    seen = np.vstack([np.zeros((1, 3)), *(links for links, _ in chains), targets[:, :3, 3]])
+    tendons = robot.drives == "tendons"
+    if tendons:
+        from kmfjax.app import render_tdcr
+
+        chains = [render_tdcr.shape(robot, qi) for qi in q]
+        drawn = [s.all_points() for s in chains]
+    else:
+        chains = [_chain(robot, qi) for qi in q]
+        drawn = [links for links, _ in chains]
+    seen = np.vstack([np.zeros((1, 3)), *drawn, targets[:, :3, 3]])
     centre = 0.5 * (seen.min(0) + seen.max(0))
     lim = max(0.05, 0.6 * float(np.max(seen.max(0) - seen.min(0))))
+    lo, hi, box = centre - lim, centre + lim, (1, 1, 1)
+    if tendons:  # a slender robot: a box of its own proportions (one scale on every axis), not a cube
+        lo, hi = render_tdcr.view(seen)
+        box, lim = tuple(hi - lo), 0.5 * float(np.max(hi - lo))
     out = []
     fig = Figure(figsize=(w / 100, h / 100), dpi=100)
     FigureCanvasAgg(fig)
     for t in range(len(q)):
         fig.clf()
         ax = fig.add_subplot(projection="3d")
-        ax.set_xlim(centre[0] - lim, centre[0] + lim), ax.set_ylim(centre[1] - lim, centre[1] + lim)
-        ax.set_zlim(centre[2] - lim, centre[2] + lim)
-        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlim(lo[0], hi[0]), ax.set_ylim(lo[1], hi[1]), ax.set_zlim(lo[2], hi[2])
+        ax.set_box_aspect(box)
         ax.tick_params(labelsize=5)
-        links, points = chains[t]
-        ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
-        ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
+        if tendons:
+            render_tdcr.draw(ax, chains[t])
+            render_tdcr.legend(fig, chains[t])
+        else:
+            links, points = chains[t]
+            ax.plot(*np.vstack([[0, 0, 0], links]).T, "-", color="0.25", lw=2.5)
+            ax.scatter(*points.T, color="tab:orange", s=14, depthshade=False)
         axis = 0.25 * lim
         for T in targets:
             o = T[:3, 3]
@@ -148,27 +188,32 @@ def _mujoco_frames(robot, q, phases, dist, names, targets, size):
     from PIL import Image, ImageDraw
 
     w, h = size
+    model, radius = robot.model, 0.02
+    if robot.drives == "tendons":
+        from kmfjax.app import render_tdcr
+
+        model, radius = render_tdcr.mujoco_model(robot), render_tdcr.MARKER_RADIUS
     try:
-        renderer = mujoco.Renderer(robot.model, height=h, width=w)
+        renderer = mujoco.Renderer(model, height=h, width=w)
     except Exception as e:  # no OpenGL context: say what to install
         raise RuntimeError(
             f"--backend mujoco needs an OpenGL context, and none could be made ({type(e).__name__}: {e}). "
             "On a GPU machine set MUJOCO_GL=egl (the NVIDIA driver's libEGL); elsewhere install OSMesa "
             "(e.g. apt install libosmesa6) and set MUJOCO_GL=osmesa; or use the default backend "
             "(--backend matplotlib), which needs no OpenGL.") from None
-    data = mujoco.MjData(robot.model)
+    data = mujoco.MjData(model)
     out = []
     try:
         for t in range(len(q)):
-            data.qpos[np.asarray(robot.qpos_adr)] = q[t]
-            mujoco.mj_forward(robot.model, data)
+            _set_pose(robot, data, q[t])
+            mujoco.mj_forward(model, data)
             renderer.update_scene(data)
             scene = renderer.scene
             for T in targets:
                 if scene.ngeom >= scene.maxgeom:
                     break
                 g = scene.geoms[scene.ngeom]
-                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.02, 0, 0]), T[:3, 3],
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([radius, 0, 0]), T[:3, 3],
                                     np.eye(3).reshape(-1), np.array([*TARGET_RGB, 255]) / 255)
                 g.emission = 1.0  # unlit: the marker keeps its colour
                 scene.ngeom += 1
