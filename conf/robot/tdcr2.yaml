@@ -3,9 +3,9 @@
 # (kmfjax.sim.robots.tdcr). Runs on the quasi-static plant: plant=quasistatic.
 # Measured (python experiments/tdcr_properties.py --robot tdcr2 --samples 200: C MuJoCo, 400 random commands
 # of task=random_tdcr's range): the tip moves 95 mm from home (median; max 193 mm) and turns 31 degrees
-# (max 67); a settle from straight takes 22.5 physics steps (median; 95th percentile 48, max 76) and one
-# of 0.05 on every actuator from a settled pose 13 (p95 51, max 203: plant.substeps=100 leaves such a step
-# unsettled, counted); an affine model of the settled poses (position, rotation vector) misses by 0.050
+# (max 67); a settle from straight takes 30 physics steps of 0.15 s (median; 95th percentile 64, max 101) and
+# one of 0.05 on every actuator from a settled pose 17 (p95 68, max 270: plant.substeps=100 leaves such a
+# step unsettled, counted); an affine model of the settled poses (position, rotation vector) misses by 0.050
 # in dq_dist (median, max over the 2 points; p90 0.090; 20 mm, 5.6 degrees), beyond sigma 0.03; none blew up.
 name: tdcr2
 tdcr:
@@ -24,6 +24,6 @@ tdcr:
   disk_mass: 0.005
   payload: 0.0
   gravity: [0.0, 0.0, -9.81]
-  timestep: 0.2
+  timestep: 0.15
 home: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1]
 sites: [section1_end, section2_end]

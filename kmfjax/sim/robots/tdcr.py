@@ -63,7 +63,7 @@ class TDCRSpec:
     disk_mass: float = 0.005
     payload: float = 0.0
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    timestep: float = 0.2
+    timestep: float = 0.15
     offsets: tuple[float, ...] | None = None
 
     @property
