@@ -47,7 +47,10 @@ def settle(model, data, ctrl, max_steps, tol, min_steps=1):
 
     def step(carry):
         i, d = carry
-        return i + 1, mjx.step(model, d)
+        # Under x64, mjx.make_data holds a few tendon index fields as int32 and mjx.step returns them as int64:
+        # the loop's carry keeps its own dtypes.
+        new = jax.tree_util.tree_map(lambda x, old: x.astype(old.dtype), mjx.step(model, d), d)
+        return i + 1, new
 
     _, data = jax.lax.while_loop(more, step, (jnp.zeros((), jnp.int32), data))
     data = mjx.kinematics(model, data)

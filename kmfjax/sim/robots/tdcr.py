@@ -171,6 +171,7 @@ def tdcr_assignment(spec: TDCRSpec, sites) -> np.ndarray:
 
 
 def _f(x) -> str:
+    """Numbers as the MJCF holds them: 10 significant digits, every setting alike."""
     return " ".join(f"{float(v):.10g}" for v in np.atleast_1d(x))
 
 
@@ -183,15 +184,15 @@ def mjcf_from_tdcr(spec: TDCRSpec, name: str = "tdcr") -> str:
     inertia_r = spec.disk_mass * R * R / 4  # thin disk about a diameter
     lines = [f'<mujoco model="{name}">',
              '  <compiler angle="radian" autolimits="true"/>',
-             f'  <option timestep="{spec.timestep:g}" integrator="implicitfast" gravity="{_f(spec.gravity)}">'
+             f'  <option timestep="{_f(spec.timestep)}" integrator="implicitfast" gravity="{_f(spec.gravity)}">'
              '<flag contact="disable"/></option>',
              "  <default>",
-             f'    <joint stiffness="{spec.stiffness:g}" damping="{spec.damping:g}" limited="false"/>',
+             f'    <joint stiffness="{_f(spec.stiffness)}" damping="{_f(spec.damping)}" limited="false"/>',
              '    <geom contype="0" conaffinity="0" rgba="0.75 0.75 0.8 1"/>',
              '    <site size="0.0008" rgba="0.9 0.6 0.1 1"/>',
              "  </default>",
              "  <worldbody>",
-             f'    <geom name="base" type="cylinder" size="{R * 1.5:g} 0.002" pos="0 0 -0.002" mass="0"/>']
+             f'    <geom name="base" type="cylinder" size="{_f(R * 1.5)} 0.002" pos="0 0 -0.002" mass="0"/>']
     for k in range(K):
         for t in range(spec.tendons):
             a = _angle(spec, k, t)
@@ -200,18 +201,20 @@ def mjcf_from_tdcr(spec: TDCRSpec, name: str = "tdcr") -> str:
     for i in range(1, total + 1):
         pad = "    " + "  " * depth
         pos = h / 2 if i == 1 else h
-        lines.append(f'{pad}<body name="disk{i}" pos="0 0 {pos:.10g}">')
+        lines.append(f'{pad}<body name="disk{i}" pos="0 0 {_f(pos)}">')
         if spec.joint == "hinge2":
             lines.append(f'{pad}  <joint name="disk{i}_x" type="hinge" axis="1 0 0"/>')
             lines.append(f'{pad}  <joint name="disk{i}_y" type="hinge" axis="0 1 0"/>')
         else:
             lines.append(f'{pad}  <joint name="disk{i}_ball" type="ball"/>')
         mass = spec.disk_mass + (spec.payload if i == total else 0.0)
+        # A thin disk's inertia (I, I, 2 I) sits on MuJoCo's limit A + B >= C: C is written as exactly twice the
+        # number written for A, so rounding cannot make it larger.
         inertia = inertia_r + (spec.payload * (R / 2) ** 2 if i == total else 0.0)
-        lines.append(f'{pad}  <inertial pos="0 0 {h / 2:.10g}" mass="{mass:.10g}" '
-                     f'diaginertia="{inertia:.10g} {inertia:.10g} {2 * inertia:.10g}"/>')
-        lines.append(f'{pad}  <geom type="cylinder" size="{R:g} 0.0008" pos="0 0 {h / 2:.10g}" mass="0"/>')
-        lines.append(f'{pad}  <geom type="capsule" size="0.0006" fromto="0 0 {-h / 2:.10g} 0 0 {h / 2:.10g}" '
+        lines.append(f'{pad}  <inertial pos="0 0 {_f(h / 2)}" mass="{_f(mass)}" '
+                     f'diaginertia="{_f(inertia)} {_f(inertia)} {2 * float(_f(inertia))!r}"/>')
+        lines.append(f'{pad}  <geom type="cylinder" size="{_f(R)} 0.0008" pos="0 0 {_f(h / 2)}" mass="0"/>')
+        lines.append(f'{pad}  <geom type="capsule" size="0.0006" fromto="0 0 {_f(-h / 2)} 0 0 {_f(h / 2)}" '
                      'mass="0" rgba="0.2 0.2 0.2 1"/>')
         section = (i - 1) // N  # 0-based section of this disk
         for k in range(section, K):  # the tendons of this section and of every section above run through it
@@ -220,7 +223,7 @@ def mjcf_from_tdcr(spec: TDCRSpec, name: str = "tdcr") -> str:
                 lines.append(f'{pad}  <site name="s{k + 1}t{t + 1}_d{i}" '
                              f'pos="{_f([r * math.cos(a), r * math.sin(a), h / 2])}"/>')
         if i % N == 0:
-            lines.append(f'{pad}  <site name="section{i // N}_end" pos="0 0 {h / 2:.10g}" size="0.002" '
+            lines.append(f'{pad}  <site name="section{i // N}_end" pos="0 0 {_f(h / 2)}" size="0.002" '
                          'rgba="1 0.3 0.2 1"/>')
         depth += 1
     for d in range(depth, 0, -1):
@@ -250,12 +253,12 @@ def mjcf_from_tdcr(spec: TDCRSpec, name: str = "tdcr") -> str:
             if spec.actuator == "length":
                 # actuator_length = -L / r; force = kp * (ctrl + off - (L0 - L) / r) pulls when positive.
                 b0 = spec.kp * (off - straight / r)
-                lines.append(f'    <general name="{nm}" tendon="{nm}" gear="{-1.0 / r:.10g}" ctrlrange="{lo:g} {hi:g}" '
-                             f'gainprm="{spec.kp:g}" biastype="affine" biasprm="{b0:.10g} {-spec.kp:g} {-kv:.10g}" '
+                lines.append(f'    <general name="{nm}" tendon="{nm}" gear="{_f(-1.0 / r)}" ctrlrange="{_f(lo)} {_f(hi)}" '
+                             f'gainprm="{_f(spec.kp)}" biastype="affine" biasprm="{_f(b0)} {_f(-spec.kp)} {_f(-kv)}" '
                              'forcerange="0 1e9"/>')
             else:
-                lines.append(f'    <general name="{nm}" tendon="{nm}" gear="-1" ctrlrange="{lo:g} {hi:g}" '
-                             f'gainprm="1" biastype="affine" biasprm="{off:.10g} 0 0"/>')
+                lines.append(f'    <general name="{nm}" tendon="{nm}" gear="-1" ctrlrange="{_f(lo)} {_f(hi)}" '
+                             f'gainprm="1" biastype="affine" biasprm="{_f(off)} 0 0" forcerange="0 1e9"/>')
     lines.append("  </actuator>")
     lines.append("</mujoco>")
     return "\n".join(lines)
