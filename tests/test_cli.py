@@ -21,7 +21,7 @@ from kmfjax.app import cli
 from kmfjax.app.cli import compose
 from kmfjax.app.plan import CHUNK_SIZES, default_chunk_size, plan
 from kmfjax._config_paths import conf_dir
-from kmfjax.sim.robots.registry import builtin_names
+from kmfjax.sim.robots.registry import builtin_names, builtin_spec
 from kmfjax.app.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -200,7 +200,12 @@ SMOKE_FLOORS = {"continuum9": 7, "continuum9_continuous": 7, "arm3": 7, "planar2
                 "snake": 2}
 
 
-@pytest.mark.parametrize("robot", builtin_names())
+#: The built-in joint robots (experiment=smoke runs on the kinematic plant); the tendon robots (tdcr2, tdcr3) run
+#: experiment=continuum on the quasi-static plant (tests/test_continuum.py).
+JOINT_ROBOTS = [r for r in builtin_names() if builtin_spec(r).get("tdcr") is None]
+
+
+@pytest.mark.parametrize("robot", JOINT_ROBOTS)
 def test_smoke_plans_on_every_builtin_robot_with_its_own_sites(robot):
     assert robot in SMOKE_SUCCESSES and robot in SMOKE_FLOORS  # a new robot: its measured result in the README too
     cfg = compose(["experiment=smoke", f"robot={robot}"])
@@ -209,7 +214,7 @@ def test_smoke_plans_on_every_builtin_robot_with_its_own_sites(robot):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("robot", builtin_names())
+@pytest.mark.parametrize("robot", JOINT_ROBOTS)
 def test_smoke_runs_on_every_builtin_robot_as_the_readme_says(tmp_path, robot):
     """At least the robot's floor (``SMOKE_FLOORS``: why a floor, not the README's one-machine count)."""
     done = _run("kmfjax", "experiment=smoke", f"robot={robot}", "progress=false", f"hydra.run.dir={tmp_path}")

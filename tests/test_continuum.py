@@ -44,6 +44,31 @@ def test_a_scenario_changes_the_true_robot_and_not_the_model(scenario, key, valu
     assert any(not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
 
 
+@pytest.mark.parametrize("robot", ["tdcr2", "tdcr3"])
+def test_both_tdcrs_plan_with_every_section_end_a_control_point(robot):
+    p = plan(kmfjax.compose(["experiment=continuum", f"robot={robot}"]))
+    k = int(robot[-1])
+    assert [c.sites for c in p.cells] == [tuple(f"section{i + 1}_end" for i in range(k))]
+    assert p.plant.mode == "quasistatic" and p.robots["robot"].n_joints == 3 * k
+
+
+def test_the_points_study_plans_one_two_and_three_points_on_the_same_targets():
+    p = plan(kmfjax.compose(["experiment=continuum_points"]))
+    assert [len(c.sites) for c in p.cells] == [1, 2, 3] and {c.task for c in p.cells} == {"random"}
+    assert all(c.sites[-1] == "section3_end" for c in p.cells) and p.episodes == 1000
+
+
+def test_the_continuum_sweep_has_every_tdcr_scenario_and_controller():
+    from kmfjax._config_paths import conf_dir
+
+    sweep = kmfjax.compose(["experiment=continuum"], return_hydra=True).hydra.sweeper.params
+    tdcr = {p.stem for p in (conf_dir() / "scenario").glob("tdcr_*.yaml")}
+    assert len(tdcr) == 5 and tdcr <= set(sweep["scenario"].split(","))
+    assert {"nominal", "tracker_noise"} <= set(sweep["scenario"].split(","))
+    assert sweep["controller"].split(",") == ["kmf", "kmf_paper", "broyden", "dls"]
+    assert sweep["robot"].split(",") == ["tdcr2", "tdcr3"]
+
+
 def test_a_scenario_key_that_no_robot_spec_has_fails_naming_it():
     with pytest.raises(ConfigError, match=r"^scenario\.robot\.tdcx: is not a key of a robot spec"):
         plan(kmfjax.compose(["experiment=continuum", "+scenario.robot.tdcx.payload=0.1"]))
@@ -64,7 +89,7 @@ def test_kmf_reaches_most_tdcr2_targets(continuum_run):
     assert np.all((tq >= 0.0) & (tq <= 2.0)) and np.ptp(tq, axis=0).min() > 0
     steps = pd.read_parquet(continuum_run / "steps.parquet")
     assert {f"qpos{j}" for j in range(40)} <= set(steps.columns)  # the backbone (10 ball joints), for pictures
-    assert f"qpos40" not in steps.columns
+    assert "qpos40" not in steps.columns
 
 
 @pytest.mark.slow

@@ -1,14 +1,18 @@
-"""The inputs of a batch of episodes: the oracle assignment, per-episode robot variants, target checks."""
+"""The inputs of a batch of episodes: the oracle assignment, per-episode robot variants, target checks, and what
+a model-based controller is given at each step (``model_aux``)."""
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kmfjax.sim.plant import Plant
+from kmfjax.control.registry import Aux
+from kmfjax.sim.plant import Plant, jacobian, joint_positions, settled_jacobian
 
-__all__ = ["oracle_assignment", "stack_plants", "check_targets"]
+__all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux"]
 
 
 def oracle_assignment(robot, plant: Plant) -> np.ndarray:
@@ -64,3 +68,20 @@ def check_targets(targets, atol: float = 1e-3) -> None:
                 f"allowed {atol:g})")
         raise ValueError(f"tasks.targets: the target of episode {i}, control point {j} {what}: {t[i, j].tolist()} "
                          f"({int(bad.sum())} bad target(s) in all)")
+
+
+def _model_jacobian(model: Plant, q):
+    """The model's task Jacobian ``(6 n, m)`` at ``q``, zero for the joints it does not enable (``Aux.jacobian``)."""
+    return jacobian(model, q) * model.enabled.astype(q.dtype)[None, :]
+
+
+def model_aux(plant: Plant, model: Plant, ps) -> Aux:
+    """What a model-based controller is given: the joints and the model's Jacobian there. On a quasi-static
+    plant: the actuator command and the model's Jacobian of the settled poses from the true state
+    (``kmfjax.sim.plant.settled_jacobian``: finite differences through the model's settle)."""
+    if plant.mode == "quasistatic":
+        def settled(u):
+            return settled_jacobian(model, ps, u) * model.enabled.astype(u.dtype)[None, :]
+
+        return Aux(ps.command, model, settled)
+    return Aux(joint_positions(plant, ps), model, functools.partial(_model_jacobian, model))

@@ -39,10 +39,10 @@ import numpy as np
 from kmfjax.engine import program_store
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from kmfjax.sim.plant import Plant, actuate, jacobian, joint_positions, observe, reset, settled_jacobian
+from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset
 from kmfjax.control.bookkeeping import episode_step
-from kmfjax.engine.inputs import check_targets, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
-from kmfjax.control.registry import Aux, build, spec_of
+from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
+from kmfjax.control.registry import build, spec_of
 from kmfjax.engine.traced import numbers, structure, with_numbers
 from kmfjax.sim.targets import Task
 from kmfjax.sim.tracker import check_tracker, dropouts, noisy
@@ -104,23 +104,6 @@ class EngineConfig:
         check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
 
 
-def _model_jacobian(model: Plant, q):
-    """The model's task Jacobian ``(6 n, m)`` at ``q``, zero for the joints it does not enable (``Aux.jacobian``)."""
-    return jacobian(model, q) * model.enabled.astype(q.dtype)[None, :]
-
-
-def _model_aux(plant: Plant, model: Plant, ps) -> Aux:
-    """What a model-based controller is given: the joints and the model's Jacobian there. On a quasi-static
-    plant: the actuator command and the model's Jacobian of the settled poses from the true state
-    (``kmfjax.sim.plant.settled_jacobian``: finite differences through the model's settle)."""
-    if plant.mode == "quasistatic":
-        def settled(u):
-            return settled_jacobian(model, ps, u) * model.enabled.astype(u.dtype)[None, :]
-
-        return Aux(ps.command, model, settled)
-    return Aux(joint_positions(plant, ps), model, functools.partial(_model_jacobian, model))
-
-
 def n_iterations(config, m: int) -> int:
     """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
     discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
@@ -179,7 +162,7 @@ def episode_fn(config, trace: bool, change: bool = False):
             obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
             lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
             obs = jnp.where(lost[:, None], jnp.nan, obs)
-            aux = _model_aux(pl, model, ps) if ctrl.needs_model else None
+            aux = model_aux(pl, model, ps) if ctrl.needs_model else None
             cs_new, b, info = episode_step(ctrl, cs, obs, task.targets, aux)
             # A plant that failed: the episode stops where it is (reported as numerical).
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
