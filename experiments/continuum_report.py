@@ -45,7 +45,7 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
 def _paired(a: pd.DataFrame, b: pd.DataFrame) -> dict | None:
     sa = a.assign(s=censored_steps(a)).set_index("target_id")
     sb = b.assign(s=censored_steps(b)).set_index("target_id")
-    both = sa[["s", "success"]].join(sb[["s", "success"]], lsuffix="_a", rsuffix="_b", how="inner")
+    both = sa[["s", "success"]].merge(sb[["s", "success"]], left_index=True, right_index=True, suffixes=("_a", "_b"))
     if len(both) < 2:
         return None
     r = paired_comparison(both["s_a"].to_numpy(), both["s_b"].to_numpy())
@@ -57,7 +57,8 @@ def _paired(a: pd.DataFrame, b: pd.DataFrame) -> dict | None:
 
 def versus(df: pd.DataFrame, base: str = "broyden") -> pd.DataFrame:
     rows = []
-    for values, g in df[df["n_points"] == df["n_points"].max()].groupby(KEYS, sort=True):
+    for values, g in df.groupby(KEYS, sort=True):
+        g = g[g["n_points"] == g["n_points"].max()]  # the robot's every section end (a points study: all three)
         if base not in set(g["controller"]):
             continue
         for c in sorted(set(g["controller"]) - {base}):
