@@ -108,7 +108,7 @@ def test_user_mjcf_file(tmp_path):
         ({"name": "x", "dh": [{"a": 0.1}], "sites": ["link7_end"]}, "has no site named 'link7_end'"),
         ({"name": "x", "dh": [{"a": 0.1}], "sites": ["link1_end", "link1_end"]}, "duplicate control-point"),
         ({"name": "x", "dh": [{"a": 0.1}], "colour": "red"}, "unknown key"),
-        ({"name": "x"}, "exactly one of 'dh', 'snake' or 'mjcf'"),
+        ({"name": "x"}, "exactly one of 'dh', 'snake', 'tdcr' or 'mjcf'"),
         ({"name": "x", "mjcf": "/no/such/file.xml", "sites": ["a"]}, "does not exist"),
     ],
 )
