@@ -7,19 +7,8 @@
 set -u
 OUT=${OUT:-/tmp/continuum_gpu}
 RUNS=/tmp/continuum_runs
-mkdir -p "$OUT" "$RUNS"
-export PYTHONUNBUFFERED=1
-# Every 45 s the runs so far are packed too ($OUT/partial.tgz): a command stopped at its limit keeps them.
-(while sleep 45; do (cd $RUNS && tar czf "$OUT/partial.tgz.tmp" . && mv "$OUT/partial.tgz.tmp" "$OUT/partial.tgz"); done) &
-packer=$!
 common="experiment=continuum seed=1000 episodes=1000 engine.chunk_size=1000 progress=false"
-run() {  # name, overrides...
-  local name=$1; shift
-  echo "=== $name: $* ($(date +%T))"
-  python3 experiments/run.py -m $common hydra.sweep.dir=$RUNS/$name "$@" 2>&1 | grep -v -e "^WARNING" -e "Failed to import" | tail -40
-  (cd $RUNS && tar czf "$OUT/$name.tgz" "$name")
-  echo "=== $name done ($(date +%T))"
-}
+source "$(dirname "$0")/gpu_runs.sh"
 for part in ${@:-A B C}; do
   case $part in
     A) run A controller=kmf,broyden robot=tdcr2 scenario=nominal,tracker_noise,tdcr_payload,tdcr_stiffness,tdcr_sideways ;;
@@ -35,5 +24,4 @@ for part in ${@:-A B C}; do
        (cd $RUNS && tar czf "$OUT/G.tgz" G) ;;
   esac
 done
-kill $packer 2>/dev/null
-(cd $RUNS && tar czf "$OUT/partial.tgz" .)
+finish

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kmfjax.control.episode import DONE, PHASES, REASONS
-from kmfjax.control.bookkeeping import episode_step
+from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.control.registry import build, spec_of
 
 __all__ = ["OnlineController", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
@@ -158,10 +158,13 @@ class OnlineController:
         termination (``kmfjax.control.termination``).
       settles: ``True`` if the servos take time to reach a command (the termination then waits).
       dtype: the controller's arithmetic (float64 needs JAX's x64 mode).
+      tracking: the targets move (a path, one target per call: give each call the pose the robot should
+        reach by the next frame): the controller never stops on success, only at its budget
+        (``kmfjax.control.bookkeeping.Status.tracking``), as in the engine's tracking episodes.
     """
 
     def __init__(self, config, n_points: int, n_actuators: int, S=None, *, key=0, tracker_noise=(0.0, 0.0),
-                 settles: bool = False, dtype=jnp.float32):
+                 settles: bool = False, dtype=jnp.float32, tracking: bool = False):
         self.config = config
         self.name = spec_of(config).name
         self._ctrl = build(config)
@@ -188,6 +191,7 @@ class OnlineController:
         if self._noise.shape != (2,):
             raise ValueError(f"tracker_noise must be (position std, rotation std), got {tracker_noise!r}")
         self._settles = bool(settles)
+        self.tracking = bool(tracking)
         self._init, self._step = _programs(config, self.n_points, self.n_actuators, self._settles)
         self.steps = 0
         self.info: dict = {}
@@ -201,6 +205,8 @@ class OnlineController:
         if key is not None:
             self._key = jax.random.key(key) if isinstance(key, (int, np.integer)) else key
         fresh = self._init(self._key, self._S, self._noise)
+        if self.tracking:
+            fresh = start_tracking(fresh)
         if keep_memory:
             if not hasattr(fresh, "memory"):
                 raise TypeError(f"controller {self.name!r} keeps no memory")

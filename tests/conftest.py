@@ -102,7 +102,7 @@ def _multirun(overrides, sweep_dir):
 # modules whose tests each compile their own configuration. The experiment and
 # notebook tests share the session's runs.
 _SPLIT_MODULES = {"test_engine"}
-_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs", "test_continuum": "runs"}
+_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs", "test_continuum": "runs", "test_tracking": "runs"}
 
 
 # The longest groups first, so that the workers finish together (measured: each baseline
@@ -154,16 +154,32 @@ CONTINUUM = ["experiment=continuum", "controller=kmf", "robot=tdcr2", "scenario=
              "engine.chunk_size=8", "engine.trace=true", "progress=false"]
 
 
-@pytest.fixture(scope="session")
-def continuum_run(runs_root):
-    """``runs_root/continuum``: the ``CONTINUUM`` run (its programs compile once, about 2.5 min on 2 cores)."""
+def _single_run(out, overrides):
+    """``out``: the run of ``overrides`` in this process (made once a session; its programs are shared)."""
     from kmfjax.app import experiment
     from kmfjax.app.cli import compose
 
-    out = runs_root / "continuum"
     if not (out / "episodes.parquet").is_file():
-        experiment.run(compose(CONTINUUM), out)
+        experiment.run(compose(overrides), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def continuum_run(runs_root):
+    """``runs_root/continuum``: the ``CONTINUUM`` run (its programs compile once, about 2.5 min on 2 cores)."""
+    return _single_run(runs_root / "continuum", CONTINUUM)
+
+
+#: The default suite's one tracking run (tests/test_tracking.py, notebook 07): KMF following a 10 cm circle at
+#: continuum9's tip, 8 paths, the experiment's own budget (250), traced.
+TRACKING = ["experiment=tracking", "controller=kmf", "task=circle", "scenario=nominal", "episodes=8",
+            "engine.chunk_size=8", "engine.trace=true", "progress=false"]
+
+
+@pytest.fixture(scope="session")
+def tracking_run(runs_root):
+    """``runs_root/tracking``: the ``TRACKING`` run (its programs compile once, about 1.5 min on 2 cores)."""
+    return _single_run(runs_root / "tracking", TRACKING)
 
 
 @pytest.fixture(scope="session")

@@ -19,9 +19,10 @@ PKG = Path(__file__).resolve().parents[1] / "kmfjax"
 LAYERS = ("dq", "control", "sim", "engine", "analysis", "app")
 #: Private helpers every layer may use (JAX and Hydra private APIs; XLA flags set at import; where the configs are).
 BASE = ("_compat", "_xla_flags", "_config_paths")
-#: Beside the layers: ``online`` (a controller in a real loop: may use the layers up to ``engine``)
-#: and ``reference`` (the independent sequential reference: tests only; it imports no layer).
-BESIDE = {"online": LAYERS.index("engine"), "reference": -1}
+#: Beside the layers: ``online`` (a controller in a real loop: may use the layers up to ``engine``),
+#: ``reference`` (the independent sequential reference: tests only; it imports no layer) and ``mocap``
+#: (poses from a motion-capture system for ``online``; it imports no layer). -1: no layer.
+BESIDE = {"online": LAYERS.index("engine"), "reference": -1, "mocap": -1}
 MAX_LINES = 400
 
 

@@ -19,7 +19,7 @@ NAMES = sorted(p.stem for p in NOTEBOOKS.glob("*.py"))
 
 def test_the_notebooks_exist():
     assert NAMES == ["01_reproduce_paper", "02_sweeps", "03_robot_gallery", "04_baselines", "05_diagnostics",
-                     "06_continuum"]
+                     "06_continuum", "07_tracking"]
 
 
 def test_parameters_come_from_the_environment_and_a_file(tmp_path, capsys):
@@ -83,10 +83,8 @@ def _with_parameters(nb, params: dict):
     return nb
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "07_tracking"])
 def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, noise_run, continuum_run, tmp_path):
-    nb = jupytext.read(NOTEBOOKS / f"{name}.py")
-    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
     params = {"DATA": str(runs_root), "EPISODES": 2}
     if name == "02_sweeps":
         params["SWEEP"] = SWEEP
@@ -97,6 +95,22 @@ def test_notebook_executes(name, runs_root, paper_runs, sweep_run, compare_run, 
         params["RUN"] = "robustness"  # the fixtures' traced robustness run (tests/conftest.py SMALL)
     if name == "06_continuum":
         params["MULTIRUN"] = False  # the fixtures' one traced KMF run on tdcr2 (tests/conftest.py CONTINUUM)
+    _executes(name, params, runs_root, tmp_path)
+
+
+def test_notebook_07_tracking_executes(runs_root, tracking_run, tmp_path):
+    """07_tracking on the fixtures' one traced KMF circle run (tests/conftest.py TRACKING), and only that run's
+    fixture (the other notebooks' runs are not needed)."""
+    _executes("07_tracking", {"DATA": str(runs_root), "EPISODES": 2, "MULTIRUN": False}, runs_root, tmp_path)
+    assert [p.name for p in _figures(runs_root, "07_tracking")] == [
+        "07_tracking_error.png", "07_tracking_paths.png", "07_tracking_rmse.png"]
+
+
+def _executes(name: str, params: dict, runs_root: Path, tmp_path: Path) -> None:
+    """Execute notebook ``name`` with ``params`` injected after its parameters cell; it draws a figure, runs
+    nothing the fixtures ran, and saves every figure it shows."""
+    nb = jupytext.read(NOTEBOOKS / f"{name}.py")
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")
     nb = _with_parameters(nb, params)
     for old in _figures(runs_root, name):  # those of an earlier test of the same notebook
         old.unlink()

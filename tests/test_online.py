@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -203,3 +205,17 @@ def test_the_c_mujoco_example_loop_reaches_through_a_noisy_tracker():
     assert out["success"] and out["truly"] and out["reason"] == "none", out["steps"]
     assert out["steps"] > 18  # 2 x 9 discovery probes came first
     assert out["dist"][-1].max() < 0.03 < out["dist"][0].max()
+
+
+@pytest.mark.slow  # the path's inverse-kinematics check compiles for about a minute on 2 cores
+def test_the_online_controller_follows_a_circle_on_c_mujoco():
+    """experiments/online_mujoco.py --path circle: tracking mode in a real loop (no stop on success), the tip
+    within a few millimetres of a 10 cm circle after lock-on (one machine gave 0.43 mm for seed 0)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import online_mujoco
+
+    out = online_mujoco.run_path("circle", seed=0, steps=250, quiet=True)
+    assert len(out["pos"]) == 251  # it ran every frame: no stop on success
+    assert out["lock_on"] >= 0 and out["rmse_pos_mm"] <= 3.0, out["rmse_pos_mm"]

@@ -102,7 +102,14 @@ def test_the_source_hash_sees_every_python_file(tmp_path):
     assert edited != h
     (tmp_path / "sub" / "c.py").write_text("")  # a new, empty module
     assert program_store.tree_hash(tmp_path) not in (h, edited)
-    assert program_store.source_hash() == program_store.tree_hash(os.path.dirname(program_store.__file__))
+    # The whole package, every layer: a stored program must not outlive an edit of a controller (kmfjax/control)
+    # or of the plant (kmfjax/sim), not only of the engine's own folder where this module lives.
+    import kmfjax
+
+    package = os.path.dirname(kmfjax.__file__)
+    assert os.path.isfile(os.path.join(package, "control", "kmf.py"))
+    assert program_store.source_hash() == program_store.tree_hash(package)
+    assert program_store.source_hash() != program_store.tree_hash(os.path.dirname(program_store.__file__))
 
 
 @pytest.mark.parametrize("damage", ["truncated", "other_key"])

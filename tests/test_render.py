@@ -1,9 +1,13 @@
 """kmfjax-render: frames of a traced episode (matplotlib backend), GIF output, clear refusals; a TDCR
-episode (backbone, disks, tendons) from a tiny synthetic run."""
+episode (backbone, disks, tendons) from a tiny synthetic run; a tracking run's moving target and its paths."""
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -27,6 +31,20 @@ def traced_run(tmp_path_factory):
 
 def _magenta(frame):
     return int(np.sum(np.all(np.abs(frame.astype(int) - render.TARGET_RGB) <= 8, axis=-1)))
+
+
+def _mujoco_frames_in_subprocess(code: str, run_dir) -> dict:
+    """Run ``code`` (it prints one JSON line) on ``run_dir`` with MuJoCo's EGL renderer in a subprocess; skip
+    where the OpenGL stack is missing or crashes."""
+    done = subprocess.run([sys.executable, "-c", code, str(run_dir)], env={**os.environ, "MUJOCO_GL": "egl"},
+                          capture_output=True, text=True, timeout=300)
+    if done.returncode < 0:
+        pytest.skip(f"the OpenGL stack crashed (signal {-done.returncode}): {done.stderr[-300:]}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    if "no_gl" in out:
+        pytest.skip(f"no OpenGL context here: {out['no_gl'][:120]}")
+    return out
 
 
 def test_frames_show_the_arm_moving_and_the_targets(traced_run):
@@ -193,10 +211,6 @@ def test_a_tdcr_run_without_backbones_is_refused_in_one_line(tdcr_run, tmp_path,
 
 def test_the_mujoco_backend_draws_a_tdcr_where_egl_is_available(tdcr_run):
     """MuJoCo draws the tendons itself once the backbone's qpos is set; skipped without OpenGL."""
-    import json
-    import os
-    import subprocess
-    import sys
 
     code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
             "try:\n"
@@ -205,12 +219,108 @@ def test_the_mujoco_backend_draws_a_tdcr_where_egl_is_available(tdcr_run):
             "    print(json.dumps({'no_gl': str(e)})); sys.exit(0)\n"
             "m = [int(np.sum(np.all(np.abs(x.astype(int) - render.TARGET_RGB) <= 40, -1))) for x in f]\n"
             "print(json.dumps({'n': len(f), 'magenta': m, 'changed': float(np.mean(f[1] != f[-1]))}))\n")
-    done = subprocess.run([sys.executable, "-c", code, str(tdcr_run[0])], env={**os.environ, "MUJOCO_GL": "egl"},
-                          capture_output=True, text=True, timeout=300)
-    if done.returncode < 0:
-        pytest.skip(f"the OpenGL stack crashed (signal {-done.returncode}): {done.stderr[-300:]}")
-    assert done.returncode == 0, done.stderr[-2000:]
-    out = json.loads(done.stdout.strip().splitlines()[-1])
-    if "no_gl" in out:
-        pytest.skip(f"no OpenGL context here: {out['no_gl'][:120]}")
+    out = _mujoco_frames_in_subprocess(code, tdcr_run[0])
     assert out["n"] == len(TDCR_COMMANDS) + 1 and min(out["magenta"]) > 0 and out["changed"] > 0.001
+
+
+# A tracking run (a moving target): a small traced KMF circle run, 2 paths, 30 frames.
+TRACKING = ["experiment=tracking", "controller=kmf", "task=circle", "episodes=2", "budget=30", "engine.chunk_size=2",
+            "engine.trace=true", "progress=false"]
+
+
+@pytest.fixture(scope="module")
+def moving_run(tmp_path_factory):
+    from kmfjax.app import experiment
+    from kmfjax.app.cli import compose
+
+    out = tmp_path_factory.mktemp("render_tracking") / "tracking"
+    experiment.run(compose(TRACKING), out)
+    return out
+
+
+def _centroid(frame, rgb, tol=8):
+    ys, xs = np.nonzero(np.all(np.abs(frame.astype(int) - rgb) <= tol, axis=-1))
+    return np.array([xs.mean(), ys.mean()])
+
+
+def test_tracking_frames_are_the_traced_targets_frame_by_frame(moving_run, traced_run):
+    import pandas as pd
+
+    st = pd.read_parquet(moving_run / "steps.parquet").query("episode == 1")
+    steps = int(pd.read_parquet(moving_run / "episodes.parquet").query("episode == 1")["steps"].iloc[0])
+    tf = render.tracking_frames(moving_run, episode=1)
+    points = list(dict.fromkeys(st["point"]))
+    F = steps + 2  # as many as frames() draws: the start, every step and the judging one
+    assert tf["target"].shape == tf["true"].shape == (F, len(points), 3) and tf["pos_err_mm"].shape == (F, len(points))
+    for k, nm in enumerate(points):
+        r = st[st["point"] == nm].sort_values("step")
+        rows = np.minimum(np.arange(F), len(r) - 1)  # frame t: row t; the last frame repeats the last row
+        assert np.allclose(tf["target"][:, k], r[["target_x", "target_y", "target_z"]].to_numpy()[rows])
+        assert np.allclose(tf["true"][:, k], r[["true_x", "true_y", "true_z"]].to_numpy()[rows])
+        assert np.allclose(tf["pos_err_mm"][:, k], r["pos_err_mm"].to_numpy()[rows])
+    assert np.allclose(1e3 * np.linalg.norm(tf["true"] - tf["target"], axis=-1), tf["pos_err_mm"], atol=1e-2)
+    # The true positions are where the arm is drawn (the kinematic plant, no noise) in every frame, the start
+    # included (task.start=centre: the path's centre, not the home): the trace's row t is the pose before step
+    # t's command, i.e. after the previous one.
+    robot, q, *_ = render._episode(moving_run, 1, 0)
+    assert np.allclose(np.stack([render._chain(robot, qi)[1] for qi in q]), tf["true"], atol=1e-5)
+    assert np.linalg.norm(tf["target"][-1] - tf["target"][0], axis=-1).min() > 0.03  # 2 mm a frame
+    assert render.tracking_frames(traced_run[0], episode=1) is None  # a reaching run has none
+
+
+def test_the_moving_target_is_drawn_with_its_paths(moving_run):
+    from matplotlib.figure import Figure
+
+    tf = render.tracking_frames(moving_run, episode=1)
+    imgs = render.frames(moving_run, episode=1, size=(240, 180))
+    assert len(imgs) == len(tf["target"])
+    assert all(_magenta(f) > 0 for f in imgs)  # the target marker in every frame ...
+    assert np.linalg.norm(_centroid(imgs[0], render.TARGET_RGB) - _centroid(imgs[-1], render.TARGET_RGB)) > 3  # ... moving
+    # What a frame draws: every point's whole desired path dashed, its followed path up to the frame solid, the
+    # markers at the frame's targets.
+    for t in (0, len(tf["target"]) // 2, len(tf["target"]) - 1):
+        ax = Figure().add_subplot(projection="3d")
+        render._draw_track(ax, tf, t)
+        n = tf["target"].shape[1]
+        assert len(ax.lines) == 2 * n and len(ax.collections) == 1
+        for k in range(n):
+            want, been = ax.lines[2 * k], ax.lines[2 * k + 1]
+            assert want.get_linestyle() == "--" and been.get_linestyle() == "-"
+            assert np.allclose(np.stack(want.get_data_3d(), 1), tf["target"][:, k])
+            assert np.allclose(np.stack(been.get_data_3d(), 1), tf["true"][: t + 1, k])
+        assert np.allclose(np.stack(ax.collections[0]._offsets3d, 1), tf["target"][t])
+
+
+def test_a_reaching_run_renders_as_before(traced_run):
+    """No tracking columns: the fixed ghost frames at the targets, no paths, the distances in the text."""
+    run, _ = traced_run
+    robot, q, phases, dist, names, targets, _, track = render._episode(run, 1, 0)
+    assert track is None and targets.shape == (len(names), 4, 4)
+    imgs = render.frames(run, episode=1, size=(160, 120))
+    # What frames() draws is the reaching drawing alone (the arguments a reaching run always had).
+    same = render._matplotlib_frames(robot, q, phases, dist, names, targets, (160, 120))
+    assert len(imgs) == len(same) and all(np.array_equal(a, b) for a, b in zip(imgs, same))
+    assert np.allclose(q[0], robot.home)  # a reaching episode starts at the home
+    assert render._caption(1, 5, "exploration", names, dist[0]).endswith(f"{dist[0][-1]:.3f}")
+    assert "mm" not in render._caption(1, 5, "exploration", names, dist[0])
+
+
+def test_the_mujoco_backend_draws_the_moving_target_where_egl_is_available(moving_run):
+    """The target spheres follow the path; skipped without OpenGL."""
+
+    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
+            "try:\n"
+            "    f = render.frames(sys.argv[1], episode=1, size=(160, 120), backend='mujoco')\n"
+            "except RuntimeError as e:\n"
+            "    print(json.dumps({'no_gl': str(e)})); sys.exit(0)\n"
+            "def at(x, rgb, tol):\n"
+            "    ys, xs = np.nonzero(np.all(np.abs(x.astype(int) - rgb) <= tol, -1))\n"
+            "    return [len(xs), float(xs.mean()) if len(xs) else 0.0, float(ys.mean()) if len(xs) else 0.0]\n"
+            "print(json.dumps({'n': len(f), 'magenta': [at(x, render.TARGET_RGB, 40) for x in f],\n"
+            "                  'path': [at(x, render.PATH_RGB, 40)[0] for x in f],\n"
+            "                  'followed': [at(x, render.FOLLOWED_RGB, 40)[0] for x in f]}))\n")
+    out = _mujoco_frames_in_subprocess(code, moving_run)
+    m = out["magenta"]
+    assert out["n"] == len(render.tracking_frames(moving_run, episode=1)["target"])
+    assert min(k for k, _, _ in m) > 0 and np.hypot(m[0][1] - m[-1][1], m[0][2] - m[-1][2]) > 3
+    assert max(out["path"]) > 0 and out["followed"][0] == 0 and out["followed"][-1] > 20  # the paths, drawn

@@ -13,5 +13,7 @@ n_explore: 6
 n_reexplore: null
 weights: free
 dither: 0.0
+track_dither: 0.0
+track_reexplore: 6
 surprise: fixed
 trust: fixed

@@ -20,10 +20,11 @@ from kmfjax.engine.rollout import oracle_assignment, run_episodes
 from kmfjax.app.plan import Cell, Plan
 from kmfjax.sim.plant import Plant, make_plant
 from kmfjax.control.registry import build
-from kmfjax.app.results import episodes_frame, steps_frame
+from kmfjax.app.results import episodes_frame, steps_frame, tracking_columns
 from kmfjax.sim.robots import Robot
 from kmfjax.app.run_store import Chunk
 from kmfjax.sim.targets import Task, named_task, random_tasks, stack_tasks
+from kmfjax.sim.path_tasks import trajectory_tasks
 
 __all__ = ["CellInputs", "cell_inputs", "cell_tasks", "run_chunk", "EPISODE_COLUMNS"]
 
@@ -50,21 +51,36 @@ class CellInputs:
     tasks: Task
     target_id: np.ndarray
     S: np.ndarray
+    columns: dict = dataclasses.field(default_factory=dict)
 
 
 def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start: int, count: int):
-    """``(tasks, target_id)`` of episodes ``start .. start + count - 1`` of ``cell``; ``final_plant``: the
-    robot at the end of an episode (the targets are reachable by it)."""
+    """``(tasks, target_id, columns)`` of episodes ``start .. start + count - 1`` of ``cell``; ``final_plant``:
+    the robot at the end of an episode (the targets are reachable by it); ``columns``: per-episode columns of
+    the task for the episode table (a tracking task: ``path_reach_mm`` and ``path_reach_deg``, the model's
+    inverse kinematics' largest miss along the path, ``kmfjax.sim.path_reach``)."""
     home = np.asarray(robot.home, np.float32)
+    q = p.task.q_range
+    jr = np.asarray(final_plant.joint_range)
+    lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
+    if p.task.kind == "trajectory":
+        t = p.task
+        tasks, reach = trajectory_tasks(final_plant, jax.random.fold_in(key, 0), count, shape=t.shape,
+                                 frames=int(p.controller.budget) + 1, speed=[t.speed_mm * 1e-3, np.radians(t.speed_deg)],
+                                 size=[v * 1e-3 for v in t.size_mm], plane=t.plane, turn=float(np.radians(t.turn_deg)),
+                                 q_low=lo, q_high=hi, start_q=home, min_dist=t.min_dist, candidates=t.candidates,
+                                 waypoints=t.waypoints, waypoint_range=t.waypoint_range,
+                                 path_candidates=t.path_candidates, reach=[t.reach_mm * 1e-3, np.radians(t.reach_deg)],
+                                 start=t.start,
+                                 first_index=start, call=functools.partial(program_store.call, "targets"))
+        reach = np.asarray(reach, np.float64)
+        return tasks, start + np.arange(count), {"path_reach_mm": 1e3 * reach[:, 0], "path_reach_deg": np.degrees(reach[:, 1])}
     if cell.task == "random":
-        q = p.task.q_range
-        jr = np.asarray(final_plant.joint_range)
-        lo, hi = np.maximum(home - q, jr[:, 0]), np.minimum(home + q, jr[:, 1])
         tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), count, lo, hi, start_q=home,
                              min_dist=p.task.min_dist, candidates=p.task.candidates,
                              first_index=start, call=functools.partial(program_store.call, "targets"))
-        return tasks, start + np.arange(count)
-    return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int)
+        return tasks, start + np.arange(count), {}
+    return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int), {}
 
 
 def cell_inputs(p: Plan, cell: Cell, key, start: int = 0, count: int | None = None) -> CellInputs:
@@ -77,11 +93,11 @@ def cell_inputs(p: Plan, cell: Cell, key, start: int = 0, count: int | None = No
     plant_after = make_plant(p.after[cell.arrangement], pcfg) if p.after else None
     final_plant = plant if plant_after is None else plant_after  # targets: reachable by the robot at the end
     E = p.episodes - int(start) if count is None else int(count)
-    tasks, target_id = cell_tasks(p, cell, robot, final_plant, key, int(start), E)
+    tasks, target_id, columns = cell_tasks(p, cell, robot, final_plant, key, int(start), E)
     model = None
     if build(p.controller).needs_model:
         model = make_plant(p.models[cell.arrangement], pcfg)
-    return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant))
+    return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant), columns)
 
 
 def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
@@ -104,8 +120,13 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
             "dof": cell.dof, "task": cell.task, "sigma": float(p.controller.sigma), "budget": int(p.controller.budget)}
     ep = episodes_frame(res, meta, first_index=chunk.start)
     ep["target_id"] = c.target_id[:keep]
+    for k, v in c.columns.items():
+        ep[k] = np.asarray(v)[:keep]
     # One vmapped call runs the whole chunk, so an episode has no time of its own: every row holds its chunk's.
     ep["chunk_wall_s"] = wall
+    if "track" in res:  # a tracking run: lock-on, RMSEs, and the tip's error at every frame
+        for k, v in tracking_columns(res["track"], p.controller.sigma, p.task.lock_mm, p.task.lock_deg).items():
+            ep[k] = v
     tq = np.asarray(c.tasks.target_q)[:keep]
     for j in range(tq.shape[1]):
         ep[f"target_q{j}"] = tq[:, j]

@@ -196,10 +196,10 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
                 before, t_chunk = compile_time.totals(), time.perf_counter()
                 if c is None:  # the plants once per cell, random tasks per chunk (named ones are the same)
                     c = cell_inputs(p, cell, key, start=chunk.start, count=size)
-                elif cell.task == "random":
+                elif cell.task == "random" or p.task.kind == "trajectory":
                     final = c.plant if c.plant_after is None else c.plant_after
-                    tasks, target_id = cell_tasks(p, cell, c.robot, final, key, chunk.start, size)
-                    c = dataclasses.replace(c, tasks=tasks, target_id=target_id)
+                    tasks, target_id, columns = cell_tasks(p, cell, c.robot, final, key, chunk.start, size)
+                    c = dataclasses.replace(c, tasks=tasks, target_id=target_id, columns=columns)
                 ep, st, wall = run_chunk(p, cell, c, key, chunk)
                 spent = compile_time.totals() - before
                 if spent.preparing_s > 1.0 or first:

@@ -195,7 +195,7 @@ def plan(cfg) -> Plan:
             _fail(key_dof, f"enabled-joint count must be between 1 and {m} (robot {spec.get('name')!r} has {m} joints), got {d}")
 
     task = _wrap("task", settings_of, TaskSettings, config["task"])
-    tasks = ["random"] if task.kind == "random" else list(task.names)
+    tasks = {"random": ["random"], "trajectory": [f"path_{task.shape}"]}.get(task.kind) or list(task.names)
     if task.kind == "named":
         for nm in tasks:
             if nm not in TASK_JOINTS:

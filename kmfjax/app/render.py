@@ -17,6 +17,16 @@ every tendon through its routing sites, coloured by section, with the control po
 as above, in a box of the episode's proportions rather than a cube (``kmfjax.app.render_tdcr``); the
 start and the targets are the poses it settles at under the home and the target commands.
 
+A tracking run (a moving target, ``experiment=tracking``; its traces have ``target_x..z``, ``true_x..z``
+and ``pos_err_mm``): frame ``t`` shows the target of every control point where it was at that frame
+(a magenta marker at its ``target_x, target_y, target_z``), each point's whole desired path as a thin
+dashed line (purple, ``PATH_RGB``) and the path it followed so far (its true positions, no tracker
+noise) as a thin solid line (orange, ``FOLLOWED_RGB``), and the text gives every point's position error
+in mm. Frame ``t`` is the trace's row ``t`` (the pose before step ``t``'s command, the arm drawn; the
+last frame, after the judging step, repeats the last row's target and error); frame 0 is where the
+episode started: with ``task.start=centre`` the path's centre joint vector (``target_q``), else the home.
+The fixed ghost frames are left out (a tracking run's ``target_q`` is only its path's centre).
+
 Backends:
 
 - ``matplotlib`` (default): the links drawn in 3D from the joint positions through C MuJoCo's
@@ -27,7 +37,8 @@ Backends:
   GPU machine (``MUJOCO_GL=egl``) or OSMesa (``MUJOCO_GL=osmesa``); without one it says what to
   install (checked here with Mesa's software EGL on a CPU machine). The targets are unlit magenta
   spheres; the text is drawn over the image with Pillow. A TDCR's tendons are MuJoCo's own, widened
-  and coloured by section.
+  and coloured by section. A tracking run's moving targets are such spheres, its paths MuJoCo lines
+  (dashed: every other segment of the desired path; solid: the followed one).
 """
 
 from __future__ import annotations
@@ -41,15 +52,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["frames", "render", "main", "TARGET_RGB"]
+__all__ = ["frames", "render", "tracking_frames", "main", "TARGET_RGB", "PATH_RGB", "FOLLOWED_RGB"]
 
 #: The target markers' colour (RGB, 0-255): a colour nothing else in a frame has.
 TARGET_RGB = (255, 0, 255)
+#: A tracking run's desired paths (dashed) and followed paths (solid): matplotlib's tab:purple and tab:orange
+#: (the control points' colour), neither near the markers' magenta even blended into the white background.
+PATH_RGB, FOLLOWED_RGB = (148, 103, 189), (255, 127, 14)
 
 
 def _episode(run_dir: Path, episode: int, cell: int):
-    """``(robot, q (T+1, m), phases (T,), dist (T, n), point names, target poses (n, 4, 4), row)``; a tendon
-    robot's ``q`` is its whole qpos ``(T+1, nq)``."""
+    """``(robot, q (T+1, m), phases (T,), dist (T, n), point names, target poses (n, 4, 4), row, track)``; a
+    tendon robot's ``q`` is its whole qpos ``(T+1, nq)``; ``track``: ``_track``'s, or ``None`` (a reaching run)."""
     steps_file, episodes_file = run_dir / "steps.parquet", run_dir / "episodes.parquet"
     if not episodes_file.is_file():
         raise FileNotFoundError(f"{run_dir} is not a finished run (no episodes.parquet)")
@@ -68,7 +82,8 @@ def _episode(run_dir: Path, episode: int, cell: int):
 
     from kmfjax.app.plan import plan
 
-    p = plan(OmegaConf.load(run_dir / "config.yaml"))
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    p = plan(cfg)
     c = p.cells[cell]
     robot = p.robots[c.arrangement]
     names = list(c.sites)
@@ -80,15 +95,41 @@ def _episode(run_dir: Path, episode: int, cell: int):
     phases = per_step["phase"].astype(str).to_numpy()[:T]
     dist = np.stack([st[st["point"] == nm].sort_values("step")["distance"].to_numpy(float)[:T] for nm in names], 1)
     target_q = np.asarray([row[f"target_q{j}"] for j in range(m)], float)
+    # Where the episode started: the robot's home, or a tracking path's centre (target_q) with task.start=centre
+    # (a run from before task.start existed, without the key, started at home).
+    centre = OmegaConf.select(cfg, "task.kind") == "trajectory" and OmegaConf.select(cfg, "task.start") == "centre"
+    start = target_q if centre else np.asarray(robot.home, float)
     if robot.drives == "tendons":  # commands are not a pose: the traced backbone (qpos*)
         from kmfjax.app import render_tdcr
         from kmfjax.sim.quasistatic import HOME_FACTOR
 
-        q, target_q = render_tdcr.episode_qpos(robot, per_step, T, robot.home, target_q,
+        q, target_q = render_tdcr.episode_qpos(robot, per_step, T, start, target_q,
                                                HOME_FACTOR * p.plant.substeps, run_dir)
     else:
-        q = np.vstack([np.asarray(robot.home, float)[None], per_step[qcols].to_numpy(float)[:T]])
-    return robot, q, phases, dist, names, _site_transforms(robot, target_q), row
+        q = np.vstack([start[None], per_step[qcols].to_numpy(float)[:T]])
+    track = _track(st, names, T)
+    targets = _site_transforms(robot, target_q) if track is None else np.zeros((0, 4, 4))  # no ghosts: tracking
+    return robot, q, phases, dist, names, targets, row, track
+
+
+def _track(st, names, T: int):
+    """A tracking run's ``{"target", "true": (T+1, n, 3) m, "pos_err_mm": (T+1, n)}`` per frame (frame ``t``: row
+    ``t``; the last frame repeats row ``T-1``), from the episode's steps ``st``; ``None`` without ``target_x``."""
+    if "target_x" not in st.columns:
+        return None
+    rows = [st[st["point"] == nm].sort_values("step").iloc[:T] for nm in names]
+    idx = np.minimum(np.arange(T + 1), T - 1)
+    out = {k: np.stack([r[[f"{k}_{a}" for a in "xyz"]].to_numpy(float) for r in rows], 1)[idx]
+           for k in ("target", "true")}
+    out["pos_err_mm"] = np.stack([r["pos_err_mm"].to_numpy(float) for r in rows], 1)[idx]
+    return out
+
+
+def tracking_frames(run_dir, episode: int = 0, cell: int = 0):
+    """A traced tracking run's episode frame by frame, as ``frames`` draws it: ``{"target", "true": (F, n, 3)}``
+    (m: the desired and the true positions of its ``n`` control points) and ``"pos_err_mm": (F, n)`` for its
+    ``F`` frames (``len(frames(...))``); ``None`` for a reaching run."""
+    return _episode(Path(run_dir), int(episode), int(cell))[-1]
 
 
 def _set_pose(robot, data, q):
@@ -125,11 +166,24 @@ def _chain(robot, q) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([data.xpos[1:], data.site_xpos[sid[-1:]]]), data.site_xpos[sid].copy()
 
 
-def _caption(step, T, phase, names, dist) -> str:
+def _caption(step, T, phase, names, dist, track=None) -> str:
+    """The frame's text: its step and phase, and every point's distance (reaching) or position error (tracking)."""
+    if track is not None:
+        return f"step {step}/{T}  {phase}\n" + "  ".join(
+            f"{nm}: {e:.1f} mm" for nm, e in zip(names, track["pos_err_mm"][step]))
     return f"step {step}/{T}  {phase}\n" + "  ".join(f"{nm}: {d:.3f}" for nm, d in zip(names, dist))
 
 
-def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
+def _draw_track(ax, track, t: int) -> None:
+    """Frame ``t`` of a tracking run on ``ax``: every point's desired path (dashed), the path it followed up to
+    this frame (solid; none on frame 0) and its target's marker where the target is at this frame."""
+    for k in range(track["target"].shape[1]):
+        ax.plot(*track["target"][:, k].T, "--", color=np.asarray(PATH_RGB) / 255, lw=1)
+        ax.plot(*track["true"][: t + 1, k].T, "-", color=np.asarray(FOLLOWED_RGB) / 255, lw=1)
+    ax.scatter(*track["target"][t].T, color=np.asarray(TARGET_RGB) / 255, s=40, depthshade=False)
+
+
+def _matplotlib_frames(robot, q, phases, dist, names, targets, size, track=None):
     # A Figure on its own Agg canvas, not pyplot: choosing pyplot's backend here would switch a Jupyter
     # kernel's inline backend off, and its later plt.show() would draw nothing.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -146,7 +200,8 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
     else:
         chains = [_chain(robot, qi) for qi in q]
         drawn = [links for links, _ in chains]
-    seen = np.vstack([np.zeros((1, 3)), *drawn, targets[:, :3, 3]])
+    paths = [] if track is None else [track["target"].reshape(-1, 3), track["true"].reshape(-1, 3)]
+    seen = np.vstack([np.zeros((1, 3)), *drawn, targets[:, :3, 3], *paths])
     centre = 0.5 * (seen.min(0) + seen.max(0))
     lim = max(0.05, 0.6 * float(np.max(seen.max(0) - seen.min(0))))
     lo, hi, box = centre - lim, centre + lim, (1, 1, 1)
@@ -176,14 +231,31 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size):
                 e = o + axis * T[:3, k]
                 ax.plot(*np.stack([o, e]).T, "--", color=colour, lw=1, alpha=0.7)
             ax.scatter(*o, color=np.asarray(TARGET_RGB) / 255, s=40, depthshade=False, marker="o")
+        if track is not None:
+            _draw_track(ax, track, t)
         i = max(0, t - 1)
-        ax.set_title(_caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]), fontsize=6)
+        ax.set_title(_caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i], track), fontsize=6)
         fig.canvas.draw()
         out.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     return out
 
 
-def _mujoco_frames(robot, q, phases, dist, names, targets, size):
+def _add_geom(scene, kind, rgb, pos=None, size=None, ends=None, width=1.0) -> None:
+    """An unlit geom into ``scene`` (a sphere at ``pos``, or a line between ``ends``), unless it is full."""
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, kind, np.zeros(3) if size is None else size, np.zeros(3) if pos is None else pos,
+                        np.eye(3).reshape(-1), np.array([*rgb, 255]) / 255)
+    if ends is not None:
+        mujoco.mjv_connector(g, kind, width, np.asarray(ends[0], float), np.asarray(ends[1], float))
+    g.emission = 1.0  # unlit: the marker keeps its colour
+    scene.ngeom += 1
+
+
+def _mujoco_frames(robot, q, phases, dist, names, targets, size, track=None):
     import mujoco
     from PIL import Image, ImageDraw
 
@@ -209,18 +281,21 @@ def _mujoco_frames(robot, q, phases, dist, names, targets, size):
             mujoco.mj_forward(model, data)
             renderer.update_scene(data)
             scene = renderer.scene
-            for T in targets:
-                if scene.ngeom >= scene.maxgeom:
-                    break
-                g = scene.geoms[scene.ngeom]
-                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([radius, 0, 0]), T[:3, 3],
-                                    np.eye(3).reshape(-1), np.array([*TARGET_RGB, 255]) / 255)
-                g.emission = 1.0  # unlit: the marker keeps its colour
-                scene.ngeom += 1
+            sphere, line = mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_LINE
+            markers = [T[:3, 3] for T in targets] if track is None else list(track["target"][t])
+            for o in markers:
+                _add_geom(scene, sphere, TARGET_RGB, o, np.array([radius, 0, 0]))
+            if track is not None:  # desired paths dashed (every other segment), followed ones so far solid
+                for k in range(len(names)):
+                    want, been = track["target"][:-1, k], track["true"][: t + 1, k]
+                    for j in range(0, len(want) - 1, 2):
+                        _add_geom(scene, line, PATH_RGB, ends=want[j:j + 2], width=2)
+                    for j in range(len(been) - 1):
+                        _add_geom(scene, line, FOLLOWED_RGB, ends=been[j:j + 2], width=2)
             img = Image.fromarray(renderer.render())
             i = max(0, t - 1)
-            ImageDraw.Draw(img).text((4, 4), _caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i]),
-                                     fill=(255, 255, 255))
+            ImageDraw.Draw(img).text((4, 4), _caption(t, len(q) - 1, phases[i] if t else "start", names, dist[i],
+                                                      track), fill=(255, 255, 255))
             out.append(np.asarray(img))
     finally:
         renderer.close()
@@ -234,9 +309,9 @@ def frames(run_dir, episode: int = 0, cell: int = 0, size=(480, 360), backend: s
     w, h = (int(x) for x in size)
     if w < 32 or h < 32:
         raise ValueError(f"size must be at least 32x32 pixels, got {w}x{h}")
-    robot, q, phases, dist, names, targets, _ = _episode(Path(run_dir), int(episode), int(cell))
+    robot, q, phases, dist, names, targets, _, track = _episode(Path(run_dir), int(episode), int(cell))
     draw = _matplotlib_frames if backend == "matplotlib" else _mujoco_frames
-    return draw(robot, q, phases, dist, names, targets, (w, h))
+    return draw(robot, q, phases, dist, names, targets, (w, h), track)
 
 
 def render(run_dir, episode: int = 0, out=None, cell: int = 0, size=(480, 360), fps: float = 10,

@@ -9,6 +9,7 @@ import jax
 import pandas as pd
 
 from kmfjax.analysis.paper import cell_stats, format_table, paper_table, points_table
+from kmfjax.analysis.tracking import summarise
 from kmfjax.app.plan import Plan
 
 __all__ = ["summary", "paragraph", "paper_comparisons"]
@@ -33,7 +34,8 @@ def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float, co
     for cell, w in zip(p.cells, cells_wall):
         g = ep[ep["cell"] == cell.index]
         cells.append({"cell": cell.index, "arrangement": cell.arrangement, "points": list(cell.sites),
-                      "dof": cell.dof, "task": cell.task, "wall_s": w, **cell_stats(g)})
+                      "dof": cell.dof, "task": cell.task, "wall_s": w, **cell_stats(g),
+                      **({"tracking": summarise(g)} if "lock_on_step" in g else {})})
     out = {
         "experiment": p.experiment,
         "scenario": p.scenario,
@@ -54,6 +56,8 @@ def summary(p: Plan, ep: pd.DataFrame, cells_wall: list[float], run_s: float, co
         "devices": jax.device_count(),
         "cells": cells,
     }
+    if "lock_on_step" in ep:  # a tracking run (kmfjax.analysis.tracking)
+        out["tracking"] = summarise(ep)
     return out
 
 
@@ -66,7 +70,17 @@ def paragraph(s: dict) -> str:
             f"counted at the budget); failures by reason {s['failure_reasons'] or {}}; "
             f"{s['wall_s']:.1f} s on {s['backend']} in all{_compiling(s)}; in the episode programs "
             f"{s.get('chunks_wall_s', s['wall_s']):.1f} s = {s['episodes_per_s']:.1f} episodes/s, "
-            f"{s['controller_steps_per_s']:.0f} controller steps/s.")
+            f"{s['controller_steps_per_s']:.0f} controller steps/s.{_tracking(s)}")
+
+
+def _tracking(s: dict) -> str:
+    t = s.get("tracking")
+    if not t:
+        return ""
+    q = lambda v, u: f"{v[1]:.2f} {u} (q25 {v[0]:.2f}, q75 {v[2]:.2f})"  # noqa: E731
+    return (f" Tracking: {t['locked_on']}/{t['episodes']} locked on (every point within lock_mm and lock_deg; "
+            f"median frame {t['lock_on_step_median']:.0f}); after lock-on the tip's RMSE "
+            f"{q(t['rmse_pos_mm'], 'mm')} and {q(t['rmse_rot_deg'], 'deg')}.")
 
 
 def _compiling(s: dict) -> str:

@@ -10,11 +10,12 @@ import numpy as np
 import pandas as pd
 
 from kmfjax.control.episode import PHASES, REASONS
+from kmfjax.analysis.tracking import METRICS, tracking_metrics
 from kmfjax.app.job_status import expand
 from kmfjax.app.job_status import jobs as _jobs
 from kmfjax.app.job_status import run_overrides
 
-__all__ = ["episodes_frame", "steps_frame", "load", "run_overrides", "FailedJobsWarning"]
+__all__ = ["episodes_frame", "tracking_columns", "steps_frame", "load", "run_overrides", "FailedJobsWarning"]
 
 
 def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = None, first_index: int = 0) -> pd.DataFrame:
@@ -53,6 +54,27 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     for k, v in (meta or {}).items():
         df[k] = v
     return df
+
+
+def tracking_columns(track: Mapping[str, np.ndarray], sigma: float, lock_mm: float, lock_deg: float) -> dict:
+    """The episode table's tracking columns from a tracking run's ``track`` errors (``pos``, ``rot``, ``dist``,
+    each ``(B, T, n)``; ``kmfjax.engine.tracking``), by ``kmfjax.analysis.tracking.tracking_metrics``:
+    ``lock_on_step`` (-1: never), ``within_sigma``, the tip's (the last point's) ``rmse_pos_mm``,
+    ``rmse_rot_deg``, ``max_pos_mm``, ``max_rot_deg``, the same per point ``<metric>_<i>``, the worst
+    point's ``rmse_pos_mm_max`` and ``rmse_rot_deg_max``, and the tip's error at every frame as arrays,
+    ``tip_pos_mm`` and ``tip_rot_deg`` (float32, for the error against time)."""
+    met = tracking_metrics(track["pos"], track["rot"], track["dist"], sigma, lock_mm, lock_deg)
+    cols = {"lock_on_step": met["lock_on"].astype(int), "within_sigma": met["within_sigma"]}
+    for k in METRICS:
+        cols[k] = met[k][:, -1]
+    for k in METRICS:
+        for i in range(met[k].shape[1]):
+            cols[f"{k}_{i}"] = met[k][:, i]
+    for k in ("rmse_pos_mm", "rmse_rot_deg"):
+        cols[f"{k}_max"] = met[k].max(axis=1)
+    cols["tip_pos_mm"] = list((np.asarray(track["pos"])[:, :, -1] * 1e3).astype(np.float32))
+    cols["tip_rot_deg"] = list(np.degrees(np.asarray(track["rot"])[:, :, -1]).astype(np.float32))
+    return cols
 
 
 #: Per-point trace arrays ``(B, T, n)`` and the columns they become.
@@ -106,11 +128,26 @@ def steps_frame(results: Mapping[str, np.ndarray], first_index: int = 0, point_n
     qrep = np.repeat(q.reshape(B * T, -1), n, axis=0)
     for j in range(q.shape[-1]):
         df[f"q{j}"] = qrep[:, j]
+    if "target" in tr:  # a tracking run: where each point should be, where it is, and its errors
+        for name, key in (("target", "target"), ("true", "pose")):
+            t = _translation(np.asarray(tr[key], np.float64)).reshape(-1, 3)
+            for a, axis in enumerate("xyz"):
+                df[f"{name}_{axis}"] = t[:, a]
+        df["pos_err_mm"] = 1e3 * np.asarray(results["track"]["pos"]).reshape(-1)
+        df["rot_err_deg"] = np.degrees(np.asarray(results["track"]["rot"])).reshape(-1)
     if "qpos" in tr:  # a quasi-static plant's backbone (MuJoCo qpos), for pictures
         qp = np.repeat(np.asarray(tr["qpos"]).reshape(B * T, -1), n, axis=0)
         for j in range(qp.shape[-1]):
             df[f"qpos{j}"] = qp[:, j]
     return df
+
+
+def _translation(dq: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` the translation of DQs ``(..., 8)``: ``2 d r*`` (float64 NumPy)."""
+    r, d = dq[..., :4], dq[..., 4:]
+    w1, v1 = d[..., :1], d[..., 1:]
+    w2, v2 = r[..., :1], -r[..., 1:]
+    return 2.0 * (w1 * v2 + w2 * v1 + np.cross(v1, v2))
 
 
 def _parquet_files(paths: Iterable, table: str) -> list[Path]:

@@ -46,49 +46,19 @@ from typing import Any, Dict, List, Literal, Mapping, Optional
 
 from omegaconf import MISSING
 
-from kmfjax.control.episode import SharedSettings, check_choices, literal_choices
+from kmfjax.control.episode import SharedSettings, literal_choices
 from kmfjax.engine.rollout import EngineConfig
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.control.regression import RegressionConfig
+from kmfjax.app.config_error import ConfigError, check_config_choices
+from kmfjax.app.task_settings import TaskSettings
 
 __all__ = ["ConfigError", "TaskSettings", "ScenarioSettings", "RunSettings", "settings_of", "SCHEMA_SUFFIX", "hide_schemas",
            "RobotSchema", "PlantSchema", "controller_schema", "CONTROLLER_KEYS", "RegressionSchema", "TaskSchema",
            "EngineSchema", "ScenarioSchema", "RunSchema", "register", "unknown_key", "PAPER_RESULTS"]
 
 
-class ConfigError(ValueError):
-    """A configuration value that is wrong for kmfjax; the message starts with the key."""
-
-
-def _choices(config, prefix: str) -> None:
-    """``check_choices`` (``kmfjax.control.episode``), its ``ValueError`` a ``ConfigError``."""
-    try:
-        check_choices(config, prefix)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
-@dataclasses.dataclass(frozen=True)
-class TaskSettings:
-    """How targets are made: ``kind`` ``"random"`` (joints uniform in ``home +- q_range`` within the joint
-    limits, at least ``min_dist`` from the start, the nearest of ``candidates`` draws) or ``"named"``
-    (``names``, ``kmfjax.sim.targets.TASK_JOINTS``; the plan checks them against the robot)."""
-
-    kind: Literal["random", "named"] = "random"
-    names: tuple[str, ...] = ()
-    q_range: float = 0.6
-    min_dist: float = 0.0
-    candidates: int = 16
-
-    def __post_init__(self):
-        _choices(self, "task")
-        if self.kind == "random":
-            if not float(self.q_range) >= 0:
-                raise ConfigError(f"task.q_range: must be >= 0, got {self.q_range}")
-            if int(self.candidates) < 1:
-                raise ConfigError(f"task.candidates: must be >= 1, got {self.candidates}")
-        elif not self.names:
-            raise ConfigError("task.names: a named task needs at least one name")
+_choices = check_config_choices
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,8 +13,9 @@ Prints, for the episodes of every complete run under the paths (``kmfjax.app.res
 ``--figures DIR`` also writes ``success.png`` (success per group with its interval), ``steps.png``
 (the fraction of episodes at the target against the step), ``final_dist.png`` (final distances
 against ``sigma``, drawn as a line and a bin edge, so no bin mixes hits and misses) and, for traced runs
-(``engine.trace=true``), ``distance.png`` (median distance to the target against the step); each figure is
-titled with the paths shown (the run's or the sweep's directory).
+(``engine.trace=true``), ``distance.png`` (median distance to the target against the step); for tracking runs
+their table and figures (``kmfjax.app.show_tracking``: ``tracking_error.png`` and, traced,
+``tracking_paths.png``); each figure is titled with the paths shown (the run's or the sweep's directory).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import pandas as pd
 from kmfjax.app.job_status import run_overrides
 from kmfjax.analysis.paper import cell_stats, format_table
 from kmfjax.app.results import load
+from kmfjax.app.show_tracking import is_tracking, tracking_table, write_tracking_figures
 
 __all__ = ["group_keys", "group_table", "write_figures", "dist_bins", "figure_title", "main", "FIGURES"]
 
@@ -186,6 +188,8 @@ def write_figures(ep: pd.DataFrame, out_dir, steps: pd.DataFrame | None = None, 
         ax.set_ylabel("median distance to the target (worst point)")
         ax.legend(fontsize=7)
         paths.append(_save(fig, out / "distance.png", title))
+    if is_tracking(ep):
+        paths += write_tracking_figures(list(_labelled(ep, keys)), out, steps, _save, title)
     return paths
 
 
@@ -240,6 +244,9 @@ def main(argv=None) -> int:
         print(f"\nSuccess and steps{' by ' + ', '.join(keys) if keys else ''} (steps: median (q25-q75), "
               "failures counted at the budget):")
         print(group_table(ep, keys).to_string(index=False))
+        if is_tracking(ep):
+            print("\nTracking (after lock-on, over the episodes that locked on: median (q25-q75)):")
+            print(tracking_table((dict(zip(keys, v)), g) for v, g in _groups(ep, keys)).to_string(index=False))
         summaries = _summaries(ep)
         for run_dir, s in summaries:
             for name, title in (("paper_comparison", "beside the paper"),

@@ -189,7 +189,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
 
     dist = dq_dist(obs, targets)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
-                                                   state.confirm_frames, seen & ~probing)
+                                                   state.confirm_frames, seen & ~probing, status.tracking)
     numerical = ~jnp.all(jnp.isfinite(J))
     out_of_budget = status.steps >= config.budget
 
@@ -212,6 +212,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
             discovery_steps=status.discovery_steps,
             success=reached & ~numerical & ~probing,
             reason=reason.astype(jnp.int32),
+            tracking=status.tracking,
         ),
         S=state.S,
         J=J,

@@ -8,7 +8,12 @@ engine (``kmfjax.engine.rollout``) and by the online loop (``kmfjax.online``):
   ``discovery_steps`` (of which, or beyond the budget, as the controller counts them), ``success``
   (the controller stopped on "reached") and ``reason`` (``kmfjax.control.episode.REASONS``). A
   controller sets them in its ``step``; the engine reads them, judges success on the true poses and
-  writes the episode's row from them.
+  writes the episode's row from them. ``tracking`` is the engine's, never a controller's: it is true in
+  a tracking episode (the targets move along a path, ``kmfjax.sim.trajectories``), which runs a fixed
+  number of steps and never ends on success: the shared termination then never arms
+  (``kmfjax.control.termination.confirm``'s ``tracking``), and ``episode_step`` undoes a ``DONE`` on
+  success from a controller of one's own that stops anyway (that step's command is lost; the
+  episode goes on).
 - ``episode_step(controller, state, observation, targets, aux)``: the controller's ``step``, then the
   bookkeeping: the step that says ``DONE`` sends no command, and from then on the state never changes
   and every command is zero (the plant holds its last command; a dynamic plant's servos go on settling), and the step's trace row is
@@ -26,14 +31,15 @@ import jax.numpy as jnp
 from kmfjax.control.episode import DONE, REASON_NONE
 from kmfjax.control.interface import Controller
 
-__all__ = ["Status", "init_status", "episode_step", "default_idle_info"]
+__all__ = ["Status", "init_status", "start_tracking", "episode_step", "default_idle_info"]
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Status:
     """The episode's bookkeeping, every entry a scalar array: ``phase``, ``steps``, ``explore_steps``,
-    ``discovery_steps``, ``reason`` (int32) and ``success`` (bool)."""
+    ``discovery_steps``, ``reason`` (int32), ``success`` and ``tracking`` (bool; set by the engine,
+    ``start_tracking``)."""
 
     phase: jax.Array
     steps: jax.Array
@@ -41,13 +47,23 @@ class Status:
     discovery_steps: jax.Array
     success: jax.Array
     reason: jax.Array
+    tracking: jax.Array = dataclasses.field(default_factory=lambda: jnp.asarray(False))
 
 
 def init_status(phase: int) -> Status:
     """The status before the first frame: in ``phase``, no step taken, no success, no failure."""
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     return Status(phase=i32(phase), steps=i32(0), explore_steps=i32(0), discovery_steps=i32(0),
-                  success=jnp.asarray(False), reason=i32(REASON_NONE))
+                  success=jnp.asarray(False), reason=i32(REASON_NONE), tracking=jnp.asarray(False))
+
+
+def start_tracking(state):
+    """``state`` (a controller's state: a dataclass or a named tuple with a ``status``) in a tracking
+    episode: ``status.tracking`` true. The engine and ``kmfjax.online`` call it after ``init``."""
+    status = dataclasses.replace(state.status, tracking=jnp.asarray(True))
+    if dataclasses.is_dataclass(state):
+        return dataclasses.replace(state, status=status)
+    return state._replace(status=status)
 
 
 def default_idle_info(info: dict) -> dict:
@@ -65,6 +81,11 @@ def episode_step(controller: Controller, state, observation, targets, aux=None):
     """
     done = state.status.phase == DONE
     new, b, info = controller.step(state, observation, targets, aux)
+    # A tracking episode never ends on success (a controller of one's own may not know): undone.
+    early = state.status.tracking & (new.status.phase == DONE) & new.status.success
+    status = dataclasses.replace(new.status, phase=jnp.where(early, state.status.phase, new.status.phase).astype(jnp.int32),
+                                 success=new.status.success & ~early, tracking=state.status.tracking)
+    new = dataclasses.replace(new, status=status) if dataclasses.is_dataclass(new) else new._replace(status=status)
     new = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
     b = jnp.where(done | (new.status.phase == DONE), jnp.zeros_like(b), b)
     info = {k: v for k, v in info.items() if k != "done"}

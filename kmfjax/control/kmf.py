@@ -75,7 +75,8 @@ class KMFState:
     the commands sent, discovery excluded); ``S (n, m)`` actuator assignment; ``memory``;
     ``explore_left``; ``probe_index`` (discovery progress, ``2 j`` or ``2 j + 1``); the last command
     ``last_b (m,)``, the poses before it ``last_pose (n, 8)``, whether one was sent (``has_last``),
-    whether it was an exploitation step and its predicted displacements ``predicted (n, 8)``; ``key``.
+    whether it was an exploitation step and its predicted displacements ``predicted (n, 8)``, the
+    targets it aimed at ``last_aim (n, 8)`` (a tracking episode's trust region judges the step on them); ``key``.
     """
 
     status: Status
@@ -95,6 +96,7 @@ class KMFState:
     confirmation: Confirmation
     radius: jax.Array
     last_total: jax.Array
+    last_aim: jax.Array
     noise_floor: jax.Array
     confirm_frames: jax.Array
     key: jax.Array
@@ -152,6 +154,7 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         noise_floor=noise_floor,
         confirm_frames=confirm_frames,
         last_total=jnp.asarray(jnp.inf, dtype),
+        last_aim=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
         key=key,
     )
 
@@ -226,6 +229,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     threshold = _surprise_threshold(config, state)
     surprised = judged & jnp.any(err > threshold)
     n_re = exploration_steps(config, state.S) if config.n_reexplore is None else config.n_reexplore
+    n_re = jnp.where(status.tracking, config.track_reexplore, n_re)  # a moving target: the tracking setting
     explore_left = jnp.where(surprised, n_re, state.explore_left)
     errs = state.errs
     if errs.shape[0]:
@@ -235,16 +239,19 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     # 3. Termination.
     dist = dq_dist(obs, targets)
     total = jnp.sum(dist)
+    # The distance to what the last command aimed at: the targets, unless they move (a tracking episode),
+    # when the target has moved on since and only the last aim tells whether the command did its job.
+    aimed = jnp.where(status.tracking, jnp.sum(dq_dist(obs, state.last_aim)), total)
     # Trust region (least-norm weights): shrink the joint-step bound after an exploitation step that
     # did not reduce the summed distance, grow it after one that did.
     radius = state.radius
     if config.trust == "adaptive":
         # "Worse" beyond what tracker noise explains: trust_margin times the noise of the summed distance.
-        worse = total > state.last_total + config.trust_margin * jnp.sqrt(2.0 * n) * state.noise_floor
+        worse = aimed > state.last_total + config.trust_margin * jnp.sqrt(2.0 * n) * state.noise_floor
         factor = jnp.where(worse, config.trust_shrink, config.trust_grow)
         radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
-                                                   state.confirm_frames, seen & ~in_discovery)
+                                                   state.confirm_frames, seen & ~in_discovery, status.tracking)
     out_of_budget = status.steps >= config.budget
     stop = ~in_discovery & (reached | out_of_budget)
     # Holding while success is being confirmed, or on a frame with a point missing.
@@ -258,7 +265,9 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     sign = jnp.where(state.probe_index % 2 == 0, 1.0, -1.0).astype(dtype)
     b_probe = sign * config.probe * col
     st = dataclasses.replace(state, memory=memory, S=S, radius=radius)
-    dither = jax.random.uniform(k_dither, (m,), dtype, -config.dither, config.dither) * active
+    # A moving target asks for millimetres at every frame, not for sigma once: the tracking episode's own dither.
+    amplitude = jnp.where(status.tracking, config.track_dither, config.dither)
+    dither = jax.random.uniform(k_dither, (m,), dtype, -amplitude, amplitude) * active
     b_exploit, predicted, residual, gain, nb = exploit_proposal(config, st, obs, targets, dither)
     explore_now = ~probing & (explore_left > 0)
     exploit_now = ~probing & ~explore_now
@@ -283,6 +292,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
             discovery_steps=status.discovery_steps + (sent & probing).astype(jnp.int32),
             success=reached & ~numerical & ~in_discovery,
             reason=reason,
+            tracking=status.tracking,
         ),
         S=S,
         memory=memory,
@@ -300,6 +310,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
         confirmation=confirmation,
         radius=radius.astype(dtype),
         last_total=jnp.where(sent & exploit_now, total, jnp.inf).astype(dtype),
+        last_aim=targets,
         noise_floor=state.noise_floor,
         confirm_frames=state.confirm_frames,
         key=key,

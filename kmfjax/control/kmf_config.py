@@ -65,9 +65,16 @@ class KMFConfig:
         reweighted least squares; needs ``weights="least_norm"``).
       dither: amplitude (rad) of a uniform random offset added to every exploitation command (with
         its least-norm weights, so the prediction is that of the command sent).
+      track_dither: the dither of a tracking episode (a moving target, ``Status.tracking``), in place of
+        ``dither``: there the error of every frame counts, and the path's own motion excites the
+        regression (chosen on training paths: docs/tracking.md).
+      track_reexplore: the exploration steps after a discrepancy in a tracking episode, in place of
+        ``n_reexplore``: a regression that has stopped predicting on a moving target does not recover
+        without new directions in its memory (docs/tracking.md).
       trust: the least-norm command's per-joint bound: ``"fixed"`` (``max_joint_step``) or
         ``"adaptive"`` (multiplied by ``trust_shrink`` after an exploitation step that made the
-        summed distance worse by more than ``trust_margin`` times its tracker noise, by
+        summed distance (in a tracking episode: to the targets it aimed at) worse by more than
+        ``trust_margin`` times its tracker noise, by
         ``trust_grow`` after one that did not, kept in ``[trust_min, max_joint_step]``).
       max_joint_step: the largest, and the starting, trust radius (rad per joint).
       discovery: how the actuator assignment ``S`` is known: ``"oracle"`` (given by the caller,
@@ -99,6 +106,8 @@ class KMFConfig:
     max_joint_step: float = 0.1
     lift_ridge: float = 1e-3
     dither: float = 0.01
+    track_dither: float = 0.001
+    track_reexplore: int = 3
     confirm: int = SHARED_DEFAULTS.confirm
     surprise: Literal["fixed", "median", "spec"] = "spec"
     surprise_window: int = 16
@@ -139,6 +148,10 @@ class KMFConfig:
             bad("lift_ridge", f"must be > 0, got {self.lift_ridge}")
         if not self.dither >= 0:
             bad("dither", f"(exploitation dither amplitude) must be >= 0, got {self.dither}")
+        if int(self.track_reexplore) < 0:
+            bad("track_reexplore", f"(exploration steps after a discrepancy, tracking) must be >= 0, got {self.track_reexplore}")
+        if not self.track_dither >= 0:
+            bad("track_dither", f"(the dither of a tracking episode) must be >= 0, got {self.track_dither}")
         if int(self.surprise_window) < 4:
             bad("surprise_window", f"must be >= 4, got {self.surprise_window}")
         if not self.surprise_factor > 0:

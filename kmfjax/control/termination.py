@@ -93,8 +93,11 @@ def init_confirmation(n_points: int, dtype, slack=jnp.inf) -> Confirmation:
                         jnp.zeros((), dtype), jnp.asarray(slack, dtype))
 
 
-def confirm(c: Confirmation, observation: jax.Array, targets: jax.Array, sigma: float, frames, seen):
+def confirm(c: Confirmation, observation: jax.Array, targets: jax.Array, sigma: float, frames, seen, tracking=False):
     """One frame of the shared termination: ``(c, reached, holding, dist)``.
+
+    ``tracking`` (the episode's ``Status.tracking``): the targets move and the episode never ends on
+    success, so no confirmation is ever armed (``reached`` and ``holding`` are false on every frame).
 
     A complete frame (``seen``) with every observed point within ``sigma`` arms a confirmation
     (``count = 1``). With ``frames = 1`` that frame is success (the single-frame rule). Otherwise the
@@ -113,7 +116,7 @@ def confirm(c: Confirmation, observation: jax.Array, targets: jax.Array, sigma: 
     r = observation[..., :4]
     here = dq_dist(observation, targets)
     inside = jnp.all(here < sigma)
-    start = seen & (c.count == 0) & inside
+    start = seen & (c.count == 0) & inside & ~jnp.asarray(tracking)
     add = seen & (c.count > 0)
     ref = jnp.where(c.count > 1, c.sum_r, r)  # align each rotation's sign with what was gathered
     r = jnp.where(jnp.sum(ref * r, axis=-1, keepdims=True) < 0, -r, r)

@@ -126,8 +126,9 @@ def tree_hash(root: Path) -> str:
 
 @functools.lru_cache(maxsize=None)
 def source_hash() -> str:
-    """``tree_hash`` of the package's own folder (computed once per process)."""
-    return tree_hash(Path(__file__).resolve().parent)
+    """``tree_hash`` of the whole package (``kmfjax/``, every layer: a change to a controller must not load
+    a program traced from the code before it; computed once per process)."""
+    return tree_hash(Path(__file__).resolve().parents[1])
 
 
 def _module_source(obj) -> str | None:

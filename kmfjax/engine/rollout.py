@@ -30,7 +30,6 @@ import concurrent.futures
 import dataclasses
 import functools
 import time
-from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -38,76 +37,19 @@ import numpy as np
 
 from kmfjax.engine import program_store
 from kmfjax.dq import dq_dist
-from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
+from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset
-from kmfjax.control.bookkeeping import episode_step
+from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
 from kmfjax.engine.traced import numbers, structure, with_numbers
+from kmfjax.engine.tracking import check_paths, tracking_errors
+from kmfjax.engine.config import EngineConfig, n_iterations  # noqa: F401  (part of this module's API)
 from kmfjax.sim.targets import Task
-from kmfjax.sim.tracker import check_tracker, dropouts, noisy
-from kmfjax.control.episode import check_choices
+from kmfjax.sim.tracker import dropouts, noisy
 
 __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
-
-
-@dataclasses.dataclass(frozen=True)
-class EngineConfig:
-    """How episodes are run.
-
-    ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
-    arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
-    the Gaussian tracker noise added to every observed control-point position
-    (per axis) and orientation (a random rotation vector per point);
-    ``dropout_rate`` and ``dropout_burst``: marker dropouts, the fraction of
-    frames a point is missing and the longest run of missing frames
-    (``kmfjax.sim.tracker``); all drawn from the episode's own key and passed as
-    data (a sweep over them compiles once). ``change_step > 0``: at that step the robot
-    becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
-    that the controller is not told about; ``reset_memory`` empties the KMF
-    controller's memory at the change (default: it keeps it). ``devices``:
-    spread every chunk's episodes over this many local devices (0: all of
-    them), each running the single-device program on its equal share at
-    once; the chunk is rounded up to a multiple of the device count.
-    Per-episode results do not depend on the device count, the chunk size
-    or the batch (episode keys come from the episode index; tested bit for
-    bit on a forced 4-device CPU). ``dtype``: the
-    controller's arithmetic (``"float64"`` needs JAX's x64 mode, which
-    ``experiment.run`` switches on for it; make the plant inside it too, so
-    that MJX computes in float64 as well). ``traced_numbers``: the controller's float settings
-    are data (``kmfjax.engine.traced``: one program per structure, a sweep over them compiles once);
-    ``False`` compiles them in as constants, one program per value (the earlier behaviour, kept
-    to measure against: ``experiments/bench.py --startup``).
-    """
-
-    chunk_size: int = 256
-    trace: bool = False
-    noise_pos: float = 0.0
-    noise_rot: float = 0.0
-    dropout_rate: float = 0.0
-    dropout_burst: int = 1
-    change_step: int = 0
-    reset_memory: bool = False
-    devices: int = 1
-    dtype: Literal["float32", "float64"] = "float32"
-    traced_numbers: bool = True
-
-    def __post_init__(self):
-        check_choices(self, "engine")
-        if int(self.chunk_size) < 1:
-            raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
-        if int(self.devices) < 0:
-            raise ValueError(f"engine.devices must be >= 0 (0: every local device), got {self.devices}")
-        if int(self.change_step) < 0:
-            raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
-        check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
-
-
-def n_iterations(config, m: int) -> int:
-    """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
-    discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
-    return int(config.budget) + int(build(config).extra_steps(m)) + 1
 
 
 def episode_fn(config, trace: bool, change: bool = False):
@@ -137,6 +79,9 @@ def episode_fn(config, trace: bool, change: bool = False):
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
         cs = ctrl.init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
+        tracking = task.path is not None
+        if tracking:
+            cs = start_tracking(cs)
 
         def plant_at(i):
             if not change:
@@ -150,7 +95,15 @@ def episode_fn(config, trace: bool, change: bool = False):
         # Servos keep tracking the last command after a controller stops: a dynamic plant runs on
         # (holding) until the end of the scan and for SETTLE_STEPS more, and success is judged on
         # the settled pose. A kinematic plant is at rest the moment it is commanded.
-        settling = plant.mode == "dynamic"
+        settling = plant.mode == "dynamic" and not tracking
+
+        def goal(i):
+            """``(aim, want)``: the targets the controller is given at step ``i`` and those the step is judged
+            on (a tracking task: the path's pose ``lookahead`` steps ahead, and the one of step ``i``)."""
+            if not tracking:
+                return task.targets, task.targets
+            last = task.path.shape[0] - 1
+            return (task.path[jnp.minimum(i + extra["lookahead"], last)], task.path[jnp.minimum(i, last)])
 
         def body(carry, i):
             ps, cs, left, fault, at_stop = carry
@@ -163,33 +116,38 @@ def episode_fn(config, trace: bool, change: bool = False):
             lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
             obs = jnp.where(lost[:, None], jnp.nan, obs)
             aux = model_aux(pl, model, ps) if ctrl.needs_model else None
-            cs_new, b, info = episode_step(ctrl, cs, obs, task.targets, aux)
+            aim, want = goal(i)
+            cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux)
             # A plant that failed: the episode stops where it is (reported as numerical).
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
             b = jnp.where(fault, jnp.zeros_like(b), b)
-            true_dist = dq_dist(true_obs.astype(task.targets.dtype), task.targets)
+            true_dist = dq_dist(true_obs.astype(want.dtype), want)
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
             moving = ((cs_new.status.phase != DONE) | settling) & ~fault
             ps_next = actuate(pl, ps, b)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
+            if tracking:  # the tracking error of every step, on the true poses
+                out["track"] = tracking_errors(true_obs.astype(want.dtype), want, true_dist)
             if trace:
-                out = {**{k: v for k, v in info.items() if k != "done"},
+                out = {**out, **{k: v for k, v in info.items() if k != "done"},
                        "phase": jnp.where(fault, DONE, info["phase"]).astype(jnp.int32),
                        "q": joint_positions(pl, ps), "b": b, "lost": lost, "obs": obs,
                        "true_dist": true_dist}
                 if plant.mode == "quasistatic":  # the backbone, for pictures (a command is not a pose)
                     out["qpos"] = ps.data.qpos
+                if tracking:  # the path and the true poses, for pictures
+                    out["target"], out["pose"] = want, true_obs.astype(want.dtype)
             return (ps, cs_new, left, fault, at_stop), out
 
-        T = n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
+        T = config.budget + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
         left0 = jnp.zeros((n,), jnp.int32)
         at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
         (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
                                                        jnp.arange(T))
         # The true distances of every point to its target (no tracker noise), on the robot
         # as it is at the end.
-        final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), task.targets)
+        final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), goal(T)[1])
         truly = jnp.all(final < config.sigma)
         st = cs.status
         reason = jnp.where(st.phase == DONE, st.reason, REASON_BUDGET)
@@ -198,9 +156,11 @@ def episode_fn(config, trace: bool, change: bool = False):
         truly_at_stop = jnp.all(at_stop < config.sigma)
         reason = jnp.where(st.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
                            reason)
+        if tracking:  # no stop on success: on the path at the end; budget only when off it
+            reason = jnp.where(truly, REASON_NONE, REASON_BUDGET)
         reason = jnp.where(fault, REASON_NUMERICAL, reason)
         res = {
-            "success": st.success & truly & ~fault,
+            "success": (truly if tracking else st.success & truly) & ~fault,
             "steps": st.steps,
             "explore_steps": st.explore_steps,
             "discovery_steps": st.discovery_steps,
@@ -213,6 +173,8 @@ def episode_fn(config, trace: bool, change: bool = False):
             res["unsettled_steps"] = ps.unsettled
         if ctrl.report is not None:
             res.update(ctrl.report(cs))
+        if tracking:
+            res["track"] = tr.pop("track")
         if trace:
             res["trace"] = tr
         return res
@@ -233,7 +195,8 @@ def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: boo
     tells how many configurations this process has built programs for."""
     ep = episode_fn(config, trace, change)
     pa = 0 if plant_batched else None
-    extra_axes = {"noise": None, "dropout": None, "numbers": None, **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
+    extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None,  # lookahead: tracking only
+                  **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
@@ -295,11 +258,14 @@ def run_episodes(
             f"got {tasks.targets.shape} and {tasks.start_q.shape}"
         )
     check_targets(tasks.targets)
+    if tasks.path is not None:
+        check_paths(tasks.path, B, n, int(config.budget) + 1)
     dtype = jnp.dtype(engine.dtype)
     if dtype == jnp.float64 and not jax.config.jax_enable_x64:
         raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
                          "(experiment runs do this) and make the plant there too")
-    tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype))
+    tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype),
+                                path=None if tasks.path is None else np.asarray(tasks.path).astype(dtype))
     ctrl = build(config)
     if ctrl.needs_S:
         if S is None:
@@ -340,7 +306,8 @@ def run_episodes(
     values = {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
     extra = {"numbers": values,
              "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
-             "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype)}
+             "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
+             "lookahead": jnp.int32(engine.lookahead)}
     outs = []
     done = 0
     per = chunk // D

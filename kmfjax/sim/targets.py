@@ -47,11 +47,14 @@ __all__ = ["Task", "TASK_JOINTS", "joint_task", "named_task", "random_tasks", "s
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Task:
-    """Start joint vector ``(..., m)``, target DQs ``(..., n_points, 8)``, target joints ``(..., m)``."""
+    """Start joint vector ``(..., m)``, target DQs ``(..., n_points, 8)``, target joints ``(..., m)``, and
+    for a tracking task the moving target ``path (..., T, n_points, 8)`` (the target of every step,
+    ``kmfjax.sim.trajectories``; ``targets`` is then its first pose), else ``None`` (a reaching task)."""
 
     start_q: jax.Array
     targets: jax.Array
     target_q: jax.Array
+    path: jax.Array | None = None
 
 
 _poses_at = jax.jit(poses_at)

@@ -23,6 +23,8 @@ template: |
     compare       40000 episodes, a sweep (-m): 4 controllers x 10 scenarios (noise, dropouts, servos, ...)
     continuum     56000 episodes, a sweep (-m): tendon-driven continuum robots, 4 controllers x tdcr2, tdcr3 x 7 scenarios
     continuum_points  3000 episodes: tdcr3, 1, 2 and 3 control points on the same targets (paired)
+    tracking      60000 episodes, a sweep (-m): moving targets at the tip, 4 controllers x 5 paths x 3 scenarios
+    tracking_points  6000 episodes, a sweep (-m): 3 points each on its own path, kmf, broyden, dls x 2 scenarios
 
   == The keys most often set ==
     episodes=N         episodes per cell (a cell: one arrangement x joint count x task)

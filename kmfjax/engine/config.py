@@ -1,0 +1,78 @@
+"""How episodes are run (``EngineConfig``) and how many frames an episode's scan has (``n_iterations``).
+
+``kmfjax.engine.rollout`` re-exports both (its users import them from there).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from kmfjax.control.episode import check_choices
+from kmfjax.control.registry import build
+from kmfjax.sim.tracker import check_tracker
+
+__all__ = ["EngineConfig", "n_iterations"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineConfig:
+    """How episodes are run.
+
+    ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
+    arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
+    the Gaussian tracker noise added to every observed control-point position
+    (per axis) and orientation (a random rotation vector per point);
+    ``dropout_rate`` and ``dropout_burst``: marker dropouts, the fraction of
+    frames a point is missing and the longest run of missing frames
+    (``kmfjax.sim.tracker``); all drawn from the episode's own key and passed as
+    data (a sweep over them compiles once). ``change_step > 0``: at that step the robot
+    becomes ``plant_after`` (``run_episodes``), a mid-episode kinematic change
+    that the controller is not told about; ``reset_memory`` empties the KMF
+    controller's memory at the change (default: it keeps it). ``devices``:
+    spread every chunk's episodes over this many local devices (0: all of
+    them), each running the single-device program on its equal share at
+    once; the chunk is rounded up to a multiple of the device count.
+    Per-episode results do not depend on the device count, the chunk size
+    or the batch (episode keys come from the episode index; tested bit for
+    bit on a forced 4-device CPU). ``dtype``: the
+    controller's arithmetic (``"float64"`` needs JAX's x64 mode, which
+    ``experiment.run`` switches on for it; make the plant inside it too, so
+    that MJX computes in float64 as well). ``traced_numbers``: the controller's float settings
+    are data (``kmfjax.engine.traced``: one program per structure, a sweep over them compiles once);
+    ``False`` compiles them in as constants, one program per value (the earlier behaviour, kept
+    to measure against: ``experiments/bench.py --startup``). ``lookahead``: in a tracking episode (a task
+    with a ``path``, ``kmfjax.engine.tracking``), the controller aims at the path's pose this many
+    frames ahead (1: where the command's result is seen); data, not compiled in.
+    """
+
+    chunk_size: int = 256
+    trace: bool = False
+    noise_pos: float = 0.0
+    noise_rot: float = 0.0
+    dropout_rate: float = 0.0
+    dropout_burst: int = 1
+    change_step: int = 0
+    reset_memory: bool = False
+    devices: int = 1
+    dtype: Literal["float32", "float64"] = "float32"
+    traced_numbers: bool = True
+    lookahead: int = 1
+
+    def __post_init__(self):
+        check_choices(self, "engine")
+        if int(self.chunk_size) < 1:
+            raise ValueError(f"engine.chunk_size must be >= 1, got {self.chunk_size}")
+        if int(self.devices) < 0:
+            raise ValueError(f"engine.devices must be >= 0 (0: every local device), got {self.devices}")
+        if int(self.change_step) < 0:
+            raise ValueError(f"engine.change_step must be >= 0 (0: no change), got {self.change_step}")
+        if int(self.lookahead) < 0:
+            raise ValueError(f"engine.lookahead must be >= 0 (frames ahead on a moving target's path), got {self.lookahead}")
+        check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
+
+
+def n_iterations(config, m: int) -> int:
+    """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
+    discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
+    return int(config.budget) + int(build(config).extra_steps(m)) + 1

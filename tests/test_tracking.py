@@ -1,0 +1,178 @@
+"""Tracking moving targets: the metrics against NumPy, the engine's tracking episodes, the default suite's run.
+
+The paths themselves (unit DQs, continuity, speed, way-points) are tests/test_trajectories.py's."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+import kmfjax
+from kmfjax.analysis.tracking import summarise, tracking_metrics
+from kmfjax.app.plan import plan
+from kmfjax.app.schema import ConfigError
+from kmfjax.control.baselines import BroydenConfig
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.dq import dq_dist, dq_from_pose, euler_zyx_to_quat
+from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
+from kmfjax.engine.tracking import tracking_errors
+from kmfjax.sim import robots
+from kmfjax.sim.plant import make_plant
+from kmfjax.sim.targets import random_tasks
+
+
+def _metrics_by_loops(pos, rot, dist, sigma, lock_mm, lock_deg):
+    """The tracking metrics written out episode by episode, frame by frame (the reference)."""
+    B, T, n = pos.shape
+    out = {k: [] for k in ("lock_on", "within_sigma", "rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg")}
+    for b in range(B):
+        lock = -1
+        for t in range(T):
+            if all(pos[b, t, i] * 1000 <= lock_mm and np.degrees(rot[b, t, i]) <= lock_deg for i in range(n)):
+                lock = t
+                break
+        out["lock_on"].append(lock)
+        if lock < 0:
+            for k in ("rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg"):
+                out[k].append([np.nan] * n)
+            out["within_sigma"].append(np.nan)
+            continue
+        frames = range(lock, T)
+        out["rmse_pos_mm"].append([np.sqrt(np.mean([(pos[b, t, i] * 1000) ** 2 for t in frames])) for i in range(n)])
+        out["rmse_rot_deg"].append([np.sqrt(np.mean([np.degrees(rot[b, t, i]) ** 2 for t in frames])) for i in range(n)])
+        out["max_pos_mm"].append([max(pos[b, t, i] * 1000 for t in frames) for i in range(n)])
+        out["max_rot_deg"].append([max(np.degrees(rot[b, t, i]) for t in frames) for i in range(n)])
+        out["within_sigma"].append(np.mean([all(dist[b, t, i] < sigma for i in range(n)) for t in frames]))
+    return {k: np.asarray(v, float) for k, v in out.items()}
+
+
+def test_the_metrics_match_a_frame_by_frame_computation():
+    rng = np.random.default_rng(3)
+    B, T, n = 6, 40, 3
+    # Errors that fall from far to near, with spikes: lock-on at different frames, one episode never.
+    decay = np.exp(-np.arange(T)[None, :, None] / rng.uniform(3, 12, (B, 1, 1)))
+    pos = 0.05 * decay + 0.002 * rng.random((B, T, n))
+    rot = np.radians(30) * decay + np.radians(2) * rng.random((B, T, n))
+    pos[1, 20:25, 0] += 0.02  # an excursion after lock-on counts
+    pos[4] += 0.01  # never within 5 mm
+    dist = 0.5 * pos + 0.4 * rot
+    got = tracking_metrics(pos, rot, dist, sigma=0.003, lock_mm=5.0, lock_deg=5.0)
+    want = _metrics_by_loops(pos, rot, dist, 0.003, 5.0, 5.0)
+    assert want["lock_on"][4] == -1 and (want["lock_on"] > 0).sum() >= 4
+    np.testing.assert_array_equal(got["lock_on"], want["lock_on"])
+    for k in ("within_sigma", "rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg"):
+        np.testing.assert_allclose(got[k], want[k], rtol=1e-12, equal_nan=True, err_msg=k)
+    assert got["max_pos_mm"][1, 0] > 20  # the excursion is in the largest error
+    s = summarise(pd.DataFrame({"lock_on_step": got["lock_on"], "rmse_pos_mm": got["rmse_pos_mm"][:, -1]}))
+    assert s["episodes"] == B and s["locked_on"] == B - 1
+    assert s["rmse_pos_mm"][1] == pytest.approx(np.median(np.delete(got["rmse_pos_mm"][:, -1], 4)))
+
+
+def test_the_metrics_refuse_mismatched_shapes():
+    with pytest.raises(ValueError, match=r"\(B, T, n\)"):
+        tracking_metrics(np.zeros((2, 3, 1)), np.zeros((2, 3)), np.zeros((2, 3, 1)), 0.03)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_tracking_errors_against_numpy(dtype):
+    rng = np.random.default_rng(0)
+    with jax.enable_x64(dtype == jnp.float64):
+        t = rng.normal(size=(5, 3)) * 0.1
+        ypr = rng.uniform(-2, 2, (5, 3))
+        dt = rng.normal(size=(5, 3)) * 0.01
+        angle = rng.uniform(0, 2.5, 5)
+        axis = rng.normal(size=(5, 3))
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        q = np.asarray(euler_zyx_to_quat(jnp.asarray(ypr, dtype)), np.float64)
+        dq = np.concatenate([np.cos(angle / 2)[:, None], np.sin(angle / 2)[:, None] * axis], axis=1)  # world-side turn
+        w1, v1, w2, v2 = dq[:, :1], dq[:, 1:], q[:, :1], q[:, 1:]
+        q2 = np.concatenate([w1 * w2 - np.sum(v1 * v2, 1, keepdims=True), w1 * v2 + w2 * v1 + np.cross(v1, v2)], 1)
+        want = dq_from_pose(jnp.asarray(t, dtype), jnp.asarray(q, dtype))
+        got = dq_from_pose(jnp.asarray(t + dt, dtype), jnp.asarray(-q2, dtype))  # the sign of a DQ does not matter
+        e = jax.jit(tracking_errors)(got, want, dq_dist(got, want))
+        tol = 1e-5 if dtype == jnp.float32 else 1e-10
+        np.testing.assert_allclose(np.asarray(e["pos"]), np.linalg.norm(dt, axis=1), atol=tol)
+        np.testing.assert_allclose(np.asarray(e["rot"]), angle, atol=10 * tol if dtype == jnp.float32 else tol)
+        assert e["pos"].dtype == dtype
+
+
+@pytest.fixture(scope="module")
+def arm3():
+    robot = robots.make("arm3", sites=["end"])
+    plant = make_plant(robot)
+    return plant, oracle_assignment(robot, plant), random_tasks(plant, jax.random.key(0), 4, -0.6, 0.6)
+
+
+@pytest.mark.parametrize("config", [KMFConfig(budget=40), BroydenConfig(budget=40)], ids=["kmf", "broyden"])
+def test_a_path_that_does_not_move_is_reaching_that_target(arm3, config):
+    """Until the reaching episode stops on success, the tracking episode on a still path sends the same
+    commands, bit for bit; after it, the tracking episode goes on (no stop on success) and stays there."""
+    plant, S, tasks = arm3
+    still = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, config.budget + 1, 1, 8))
+    engine = EngineConfig(chunk_size=4, trace=True)
+    reach = run_episodes(plant, tasks, config, jax.random.key(1), S=S, engine=engine)
+    track = run_episodes(plant, dataclasses.replace(tasks, path=still), config, jax.random.key(1), S=S,
+                         engine=dataclasses.replace(engine, lookahead=0))
+    assert reach["success"].all(), reach["steps"]
+    for e in range(4):
+        stop = int(np.argmax(reach["trace"]["phase"][e] == kmfjax.control.DONE))
+        assert stop > 0
+        np.testing.assert_array_equal(reach["trace"]["b"][e, :stop], track["trace"]["b"][e, :stop])
+        assert np.all(track["trace"]["phase"][e, :config.budget] != kmfjax.control.DONE)  # no stop on success
+    assert track["success"].all() and np.all(track["steps"] == config.budget)
+    assert track["track"]["pos"].shape == (4, config.budget + 1, 1)
+    assert np.all(track["track"]["dist"][:, -1] < config.sigma)
+    assert np.all(np.isin(track["reason"], [0]))
+
+
+def test_a_tracking_path_of_the_wrong_size_is_refused(arm3):
+    plant, S, tasks = arm3
+    short = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, 10, 1, 8))
+    with pytest.raises(ValueError, match=r"tasks\.path has 10 steps; a tracking episode of budget 40 needs 41"):
+        run_episodes(plant, dataclasses.replace(tasks, path=short), KMFConfig(budget=40), jax.random.key(1), S=S)
+    with pytest.raises(ValueError, match=r"engine\.lookahead must be >= 0"):
+        EngineConfig(lookahead=-1)
+
+
+def test_bad_path_settings_fail_with_the_key():
+    for override, key in [("task.speed_mm=0", "task.speed_mm"), ("task.shape=spiral", "task.shape"),
+                          ("task.lock_mm=-1", "task.lock_mm"), ("task.plane=diagonal", "task.plane"),
+                          ("task.path_candidates=0", "task.path_candidates")]:
+        with pytest.raises(ConfigError, match=rf"^{key}"):
+            plan(kmfjax.compose(["task=circle", override]))
+
+
+def test_the_default_suites_tracking_run_follows_the_circle(tracking_run, tmp_path):
+    """KMF on 8 reachable 10 cm circles at continuum9's tip: it locks on and follows within millimetres. A
+    controller that did not track (given the path's first pose only, or judged on the wrong frame) would
+    be tens of millimetres off a circle of radius 50 mm. Floors, not one machine's counts."""
+    import json
+
+    from kmfjax.app import show
+
+    ep = pd.read_parquet(tracking_run / "episodes.parquet")
+    assert len(ep) == 8 and np.all(ep["steps"] == 250)
+    assert np.all(ep["path_reach_mm"] <= 0.5)  # the model follows every path drawn
+    locked = ep["lock_on_step"] >= 0
+    assert locked.sum() >= 6, ep["lock_on_step"].tolist()
+    assert ep.loc[locked, "rmse_pos_mm"].median() <= 5.0, ep["rmse_pos_mm"].tolist()
+    assert ep.loc[locked, "rmse_rot_deg"].median() <= 3.0, ep["rmse_rot_deg"].tolist()
+    # The tip's per-frame errors in the episode table are the trace's.
+    st = pd.read_parquet(tracking_run / "steps.parquet")
+    tip = st[st["point"] == st["point"].iloc[-1]]
+    for e in (0, 5):
+        want = tip[tip["episode"] == e].sort_values("step")["pos_err_mm"].to_numpy()
+        np.testing.assert_allclose(np.asarray(ep.loc[ep["episode"] == e, "tip_pos_mm"].iloc[0]), want, rtol=1e-5)
+        moved = tip[tip["episode"] == e][["target_x", "target_y", "target_z"]].to_numpy()
+        speed = np.linalg.norm(np.diff(moved, axis=0), axis=1)
+        assert np.allclose(speed, 0.002, atol=2e-5)  # the desired path moves 2 mm a frame
+    s = json.loads((tracking_run / "summary.json").read_text())
+    assert s["tracking"]["episodes"] == 8 and s["tracking"]["rmse_pos_mm"][1] <= 5.0
+    out = tmp_path / "figs"
+    assert show.main([str(tracking_run), "--figures", str(out)]) == 0
+    assert (out / "tracking_error.png").stat().st_size > 10_000 and (out / "tracking_paths.png").is_file()
