@@ -108,10 +108,16 @@ def arm3():
     return plant, oracle_assignment(robot, plant), random_tasks(plant, jax.random.key(0), 4, -0.6, 0.6)
 
 
-@pytest.mark.parametrize("config", [KMFConfig(budget=40), BroydenConfig(budget=40)], ids=["kmf", "broyden"])
+#: KMF with its tracking settings set to its reaching ones (``track_dither = dither``, ``track_reexplore =
+#: n_reexplore``): what is left to differ is the tracking episode itself.
+SAME_AS_REACHING = KMFConfig(budget=40, track_dither=KMFConfig().dither, track_reexplore=KMFConfig().n_reexplore)
+
+
+@pytest.mark.parametrize("config", [SAME_AS_REACHING, BroydenConfig(budget=40)], ids=["kmf", "broyden"])
 def test_a_path_that_does_not_move_is_reaching_that_target(arm3, config):
     """Until the reaching episode stops on success, the tracking episode on a still path sends the same
-    commands, bit for bit; after it, the tracking episode goes on (no stop on success) and stays there."""
+    commands, bit for bit (KMF's trust region, judged on the targets it aimed at, is judged on the same
+    targets); after it, the tracking episode goes on (no stop on success) and stays there."""
     plant, S, tasks = arm3
     still = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, config.budget + 1, 1, 8))
     engine = EngineConfig(chunk_size=4, trace=True)
