@@ -6,7 +6,7 @@
 # Test paths (seed=1000), 1,000 a cell, one chunk of 1,000 episodes.
 #   A: the circle at continuum9's tip: kmf, broyden, dls x exact, 0.5 mm tracker (the goals' cells)
 #   B: three points, each on its own way-point path (experiment=tracking_points): kmf, broyden, dls
-#   C: the circle at tdcr2's tip with a 0.5 mm tracker: kmf, broyden
+#   C: tdcr2's tip with a 0.5 mm tracker, the circle and way-points of its settled poses: kmf, broyden
 #   D: the rest of experiment=tracking's grid: kmf, broyden, dls x ellipse, figure eight, line, way-points
 #   E: kmf_paper on the circle; the scenarios tracker_noise (1 mm) and gravity (a dynamic plant)
 set -u
@@ -18,8 +18,8 @@ for part in ${@:-A B C D E}; do
   case $part in
     A) run A experiment=tracking task=circle scenario=nominal controller=kmf,broyden,dls tracker=exact,noise_05mm ;;
     B) run B experiment=tracking_points scenario=nominal controller=kmf,broyden,dls ;;
-    C) run C experiment=tracking task=circle scenario=nominal robot=tdcr2 plant=quasistatic arrangement=robot_sites \
-         robot.sites=[section2_end] controller=kmf,broyden tracker=noise_05mm ;;
+    C) run C experiment=tracking scenario=nominal robot=tdcr2 plant=quasistatic arrangement=robot_sites \
+         robot.sites=[section2_end] controller=kmf,broyden tracker=noise_05mm task=circle,waypoints_tdcr ;;
     D) run D experiment=tracking scenario=nominal controller=kmf,broyden,dls task=ellipse,figure_eight,line_turn,waypoints ;;
     E) run E experiment=tracking task=circle controller=kmf,kmf_paper scenario=tracker_noise,gravity ;;
   esac
