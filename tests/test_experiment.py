@@ -22,14 +22,16 @@ from kmfjax._config_paths import conf_dir
 from kmfjax.app.schema import ConfigError
 from kmfjax.analysis.stats import wilson_interval
 
-#: The joint robots' experiments (run here at the SMALL size by the paper_runs fixture); the continuum ones
-#: (tendon robots) are tests/test_continuum.py's.
-EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml") if not p.stem.startswith("continuum"))
+#: The joint robots' reaching experiments (run here at the SMALL size by the paper_runs fixture); the continuum
+#: ones (tendon robots) are tests/test_continuum.py's, the tracking ones (moving targets) tests/test_tracking.py's.
+EXPERIMENTS = sorted(p.stem for p in (conf_dir() / "experiment").glob("*.yaml")
+                     if not p.stem.startswith(("continuum", "tracking")))
 
 
 def test_every_experiment_file_is_exercised():
     assert set(EXPERIMENTS) == {"table2", "table4", "robustness", "smoke", "compare", "noise_sweep", "far"}
     assert {p.stem for p in (conf_dir() / "experiment").glob("continuum*.yaml")} == {"continuum", "continuum_points"}
+    assert {p.stem for p in (conf_dir() / "experiment").glob("tracking*.yaml")} == {"tracking", "tracking_points"}
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)

@@ -182,3 +182,10 @@ def test_the_default_suites_tracking_run_follows_the_circle(tracking_run, tmp_pa
     out = tmp_path / "figs"
     assert show.main([str(tracking_run), "--figures", str(out)]) == 0
     assert (out / "tracking_error.png").stat().st_size > 10_000 and (out / "tracking_paths.png").is_file()
+
+
+@pytest.mark.parametrize("name, points, shape", [("tracking", 1, "circle"), ("tracking_points", 3, "waypoints")])
+def test_the_tracking_experiments_plan_their_paths(name, points, shape):
+    p = plan(kmfjax.compose([f"experiment={name}"]))
+    assert p.task.kind == "trajectory" and p.task.shape == shape and p.episodes == 1000 and p.controller.budget == 250
+    assert [len(c.sites) for c in p.cells] == [points] and p.cells[0].task == f"path_{shape}"
