@@ -189,3 +189,32 @@ def test_the_tracking_experiments_plan_their_paths(name, points, shape):
     p = plan(kmfjax.compose([f"experiment={name}"]))
     assert p.task.kind == "trajectory" and p.task.shape == shape and p.episodes == 1000 and p.controller.budget == 250
     assert [len(c.sites) for c in p.cells] == [points] and p.cells[0].task == f"path_{shape}"
+
+
+def test_a_controller_of_ones_own_that_stops_on_success_is_undone_in_a_tracking_episode():
+    """The shared step keeps a tracking episode going when a controller (one that knows nothing of tracking and
+    rebuilds its Status from scratch) says DONE on success; in reaching the same step ends the episode."""
+    from kmfjax.control.episode import DONE, EXPLOIT
+    from kmfjax.control.bookkeeping import Status, episode_step, init_status, start_tracking
+    from kmfjax.control.interface import Controller
+
+    @dataclasses.dataclass(frozen=True)
+    class Mine:
+        status: Status
+
+    def step(state, observation, targets, aux):
+        fresh = Status(phase=jnp.int32(DONE), steps=state.status.steps + 1, explore_steps=jnp.int32(0),
+                       discovery_steps=jnp.int32(0), success=jnp.asarray(True), reason=jnp.int32(0))
+        return Mine(fresh), jnp.ones(2), {"phase": fresh.phase, "dist": jnp.zeros(1)}
+
+    jax.tree_util.register_dataclass(Mine, data_fields=["status"], meta_fields=[])
+    ctrl = Controller(init=None, step=step)
+    pose = jnp.zeros((1, 8)).at[:, 0].set(1.0)
+    reach = Mine(init_status(EXPLOIT))
+    new, b, info = episode_step(ctrl, reach, pose, pose)
+    assert int(new.status.phase) == DONE and bool(new.status.success) and bool(info["done"])
+    track = start_tracking(reach)
+    new, b, info = episode_step(ctrl, track, pose, pose)
+    assert int(new.status.phase) == EXPLOIT and not bool(new.status.success) and not bool(info["done"])
+    assert bool(new.status.tracking) and int(new.status.steps) == 1  # the engine's flag survives a fresh Status
+    np.testing.assert_array_equal(np.asarray(b), np.ones(2))
