@@ -26,14 +26,18 @@ from kmfjax.sim.plant import make_plant
 from kmfjax.sim.targets import random_tasks
 
 
-def _metrics_by_loops(pos, rot, dist, sigma, lock_mm, lock_deg):
+def _metrics_by_loops(pos, rot, dist, sigma, lock_mm, lock_deg, lock_frames):
     """The tracking metrics written out episode by episode, frame by frame (the reference)."""
     B, T, n = pos.shape
     out = {k: [] for k in ("lock_on", "within_sigma", "rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg")}
+
+    def inside(b, t):
+        return all(pos[b, t, i] * 1000 <= lock_mm and np.degrees(rot[b, t, i]) <= lock_deg for i in range(n))
+
     for b in range(B):
         lock = -1
         for t in range(T):
-            if all(pos[b, t, i] * 1000 <= lock_mm and np.degrees(rot[b, t, i]) <= lock_deg for i in range(n)):
+            if all(inside(b, u) for u in range(t, min(t + lock_frames, T))):
                 lock = t
                 break
         out["lock_on"].append(lock)
@@ -60,10 +64,15 @@ def test_the_metrics_match_a_frame_by_frame_computation():
     rot = np.radians(30) * decay + np.radians(2) * rng.random((B, T, n))
     pos[1, 20:25, 0] += 0.02  # an excursion after lock-on counts
     pos[4] += 0.01  # never within 5 mm
+    pos[2, :3] = 0.0  # within at the start, then out (a first exploration): not locked on there
+    pos[2, 3:6] = 0.03
+    pos[5, -3:] = 0.0004  # only the last frames within: locked on there (fewer than lock_frames are left)
+    pos[5, :-3] = 0.02
     dist = 0.5 * pos + 0.4 * rot
-    got = tracking_metrics(pos, rot, dist, sigma=0.003, lock_mm=5.0, lock_deg=5.0)
-    want = _metrics_by_loops(pos, rot, dist, 0.003, 5.0, 5.0)
+    got = tracking_metrics(pos, rot, dist, sigma=0.003, lock_mm=5.0, lock_deg=5.0, lock_frames=4)
+    want = _metrics_by_loops(pos, rot, dist, 0.003, 5.0, 5.0, 4)
     assert want["lock_on"][4] == -1 and (want["lock_on"] > 0).sum() >= 4
+    assert want["lock_on"][2] >= 6 and want["lock_on"][5] == T - 3
     np.testing.assert_array_equal(got["lock_on"], want["lock_on"])
     for k in ("within_sigma", "rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg"):
         np.testing.assert_allclose(got[k], want[k], rtol=1e-12, equal_nan=True, err_msg=k)
@@ -71,6 +80,9 @@ def test_the_metrics_match_a_frame_by_frame_computation():
     s = summarise(pd.DataFrame({"lock_on_step": got["lock_on"], "rmse_pos_mm": got["rmse_pos_mm"][:, -1]}))
     assert s["episodes"] == B and s["locked_on"] == B - 1
     assert s["rmse_pos_mm"][1] == pytest.approx(np.median(np.delete(got["rmse_pos_mm"][:, -1], 4)))
+    # The default: 10 frames in a row.
+    assert np.array_equal(tracking_metrics(pos, rot, dist, 0.003)["lock_on"],
+                          _metrics_by_loops(pos, rot, dist, 0.003, 5.0, 5.0, 10)["lock_on"])
 
 
 def test_the_metrics_refuse_mismatched_shapes():

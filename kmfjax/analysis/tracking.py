@@ -4,8 +4,10 @@ Inputs are the engine's per-frame errors of a tracking run on the true poses
 (``kmfjax.engine.tracking``): ``pos (B, T, n)`` metres, ``rot (B, T, n)`` radians and ``dist (B, T, n)``
 (``dq_dist``), for ``B`` episodes of ``T`` frames and ``n`` control points (the last is the tip).
 
-- **Lock-on** (``lock_on (B,)``): the first frame at which every point is within ``lock_mm`` of its
-  target's position and ``lock_deg`` of its orientation; ``-1`` when it never is.
+- **Lock-on** (``lock_on (B,)``): the first frame from which every point stays within ``lock_mm`` of its
+  target's position and ``lock_deg`` of its orientation for ``LOCK_FRAMES`` frames (or to the end, where
+  fewer are left); ``-1`` when it never does. A path that starts where the robot is would otherwise be
+  "locked on" at frame 0 and count the controller's first exploration as tracking error.
 - After lock-on (from that frame to the end, every frame counted, excursions included): per point
   the position RMSE (mm) and orientation RMSE (degrees), the largest errors, and the fraction of
   frames with every point within ``sigma`` (``dq_dist``). An episode that never locks on has NaN there
@@ -18,15 +20,16 @@ import numpy as np
 
 from kmfjax.analysis.stats import wilson_interval
 
-__all__ = ["tracking_metrics", "summarise", "LOCK_MM", "LOCK_DEG", "METRICS"]
+__all__ = ["tracking_metrics", "summarise", "LOCK_MM", "LOCK_DEG", "LOCK_FRAMES", "METRICS"]
 
-#: The default lock-on tolerances: every point within 5 mm and 5 degrees of its target.
-LOCK_MM, LOCK_DEG = 5.0, 5.0
+#: The default lock-on tolerances: every point within 5 mm and 5 degrees of its target, for 10 frames in a row.
+LOCK_MM, LOCK_DEG, LOCK_FRAMES = 5.0, 5.0, 10
 #: The per-point metrics (``(B, n)`` each) of ``tracking_metrics``.
 METRICS = ("rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg")
 
 
-def tracking_metrics(pos, rot, dist, sigma: float, lock_mm: float = LOCK_MM, lock_deg: float = LOCK_DEG) -> dict:
+def tracking_metrics(pos, rot, dist, sigma: float, lock_mm: float = LOCK_MM, lock_deg: float = LOCK_DEG,
+                     lock_frames: int = LOCK_FRAMES) -> dict:
     """``{"lock_on" (B,), "within_sigma" (B,), "rmse_pos_mm", "rmse_rot_deg", "max_pos_mm", "max_rot_deg" (B, n)}``
     from the errors ``pos, rot, dist (B, T, n)`` (m, rad, ``dq_dist``); see the module docstring."""
     pos, rot, dist = (np.asarray(x, np.float64) for x in (pos, rot, dist))
@@ -34,7 +37,11 @@ def tracking_metrics(pos, rot, dist, sigma: float, lock_mm: float = LOCK_MM, loc
         raise ValueError(f"pos, rot and dist must be (B, T, n) alike, got {pos.shape}, {rot.shape}, {dist.shape}")
     B, T, n = pos.shape
     pos_mm, rot_deg = pos * 1e3, np.degrees(rot)
-    locked = np.all((pos_mm <= lock_mm) & (rot_deg <= lock_deg), axis=-1)  # (B, T)
+    within = np.all((pos_mm <= lock_mm) & (rot_deg <= lock_deg), axis=-1)  # (B, T)
+    run = np.zeros((B, T + 1), int)  # run[:, t]: frames in a row within, from frame t on
+    for t in range(T - 1, -1, -1):
+        run[:, t] = (run[:, t + 1] + 1) * within[:, t]
+    locked = run[:, :T] >= np.minimum(int(lock_frames), T - np.arange(T))[None, :]
     ever = locked.any(axis=1)
     lock_on = np.where(ever, np.argmax(locked, axis=1), -1)
     after = (np.arange(T)[None, :] >= lock_on[:, None]) & ever[:, None]  # (B, T)
