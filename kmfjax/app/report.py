@@ -78,8 +78,8 @@ def _tracking(s: dict) -> str:
     if not t:
         return ""
     q = lambda v, u: f"{v[1]:.2f} {u} (q25 {v[0]:.2f}, q75 {v[2]:.2f})"  # noqa: E731
-    return (f" Tracking: {t['locked_on']}/{t['episodes']} locked on (every point within lock_mm and lock_deg; "
-            f"median frame {t['lock_on_step_median']:.0f}); after lock-on the tip's RMSE "
+    return (f" Tracking: {t['locked_on']}/{t['episodes']} locked on (every point within lock_mm and lock_deg "
+            f"for 10 frames; median frame {t['lock_on_step_median']:.0f}); after lock-on the tip's RMSE "
             f"{q(t['rmse_pos_mm'], 'mm')} and {q(t['rmse_rot_deg'], 'deg')}.")
 
 

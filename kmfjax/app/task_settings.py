@@ -28,7 +28,7 @@ class TaskSettings:
       that the model's inverse kinematics follows within ``reach_mm`` and ``reach_deg`` is kept (else the one
       it misses least; ``kmfjax.sim.path_reach``). The robot starts at the kept path's centre joint vector
       (``start: centre``: at work) or at home (``start: home``). The episode runs ``budget`` steps and
-      the metrics start at lock-on: every point within ``lock_mm`` and ``lock_deg``
+      the metrics start at lock-on: every point within ``lock_mm`` and ``lock_deg`` for 10 frames in a row
       (``kmfjax.analysis.tracking``).
     """
 
