@@ -17,7 +17,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from kmfjax.dq import dq_translation, qcanonical, qconj, qlog, qmul
+from kmfjax.control.baselines import twist
 from kmfjax.sim.plant import Plant, jacobian, poses_at
 
 __all__ = ["follow", "DAMPING", "MAX_STEP"]
@@ -26,13 +26,6 @@ __all__ = ["follow", "DAMPING", "MAX_STEP"]
 DAMPING = 1e-3
 #: The largest joint step of one iteration (rad or m): near a singularity the least squares asks for more.
 MAX_STEP = 0.1
-
-
-def _twist(p, q):
-    """``(n, 6)`` world-frame twist from poses ``p`` to ``q`` (``(n, 8)`` DQs): position, rotation vector."""
-    dt = dq_translation(q) - dq_translation(p)
-    r = qcanonical(qmul(q[..., :4], qconj(p[..., :4])))
-    return jnp.concatenate([dt, 2.0 * qlog(r)[..., 1:]], axis=-1)
 
 
 def follow(plant: Plant, path: jax.Array, q0: jax.Array, iters: int = 3, start_iters: int = 30):
@@ -45,7 +38,7 @@ def follow(plant: Plant, path: jax.Array, q0: jax.Array, iters: int = 3, start_i
     def solve(q, target, k):
         def it(q, _):
             J = jacobian(plant, q) * enabled[None, :]
-            e = _twist(poses_at(plant, q), target).reshape(-1)
+            e = twist(poses_at(plant, q), target).reshape(-1)
             JJ = J @ J.T + DAMPING**2 * jnp.eye(J.shape[0], dtype=J.dtype)
             dq = jnp.clip(J.T @ jnp.linalg.solve(JJ, e), -MAX_STEP, MAX_STEP)  # no leap across a singularity
             return jnp.clip(q + dq, lo, hi), None
@@ -56,7 +49,7 @@ def follow(plant: Plant, path: jax.Array, q0: jax.Array, iters: int = 3, start_i
 
     def frame(q, target):
         q = solve(q, target, int(iters))
-        e = _twist(poses_at(plant, q), target)
+        e = twist(poses_at(plant, q), target)
         return q, (q, jnp.linalg.norm(e[:, :3], axis=-1), jnp.linalg.norm(e[:, 3:], axis=-1))
 
     _, (qs, pos, rot) = jax.lax.scan(frame, q_first, path)
