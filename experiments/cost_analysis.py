@@ -8,10 +8,11 @@ it takes to compile, to load back compiled and to run, and (on a GPU) what bound
 The workload is the robustness experiment's (``experiments/bench.py``: continuum9, 3 control points, budget
 150, KMF defaults), one chunk of ``--batch`` episodes. Tables:
 
-1. **Operations by origin**: the episode program's jaxpr, every equation counted once (``static``: the size
-   of what is compiled) and as often as it runs in one episode (``per episode``: equations inside a scan of
-   length T count T times; a ``while`` counts once, as its trip count is not static), grouped by the chain of
-   kmfjax functions that made it (innermost two), MJX's own code under the kmfjax function that called it.
+1. **Operations by origin** (``kmfjax.engine.op_count``): the episode program's jaxpr, every equation counted
+   once (``static``: the size of what is compiled) and as often as it runs in one episode (``per episode``:
+   equations inside a scan of length T count T times; a ``while`` counts once, as its trip count is not
+   static), grouped by the chain of kmfjax functions that made it (innermost ``--depth``), MJX's own code
+   under the kmfjax function that called it.
 2. **The compiled program**: StableHLO operations, optimised HLO instructions and fusions (kernels), XLA's
    cost analysis (flops, bytes accessed; of the loop bodies once, not times their trip counts), the compile
    time, the size of the serialised executable (what the compilation cache keeps) and the time to load it back (what a warm start pays), and
@@ -23,7 +24,6 @@ The workload is the robustness experiment's (``experiments/bench.py``: continuum
 from __future__ import annotations
 
 import argparse
-import collections
 import dataclasses
 import glob
 import gzip
@@ -41,12 +41,8 @@ from jax.experimental import serialize_executable
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench import device_name, workload  # noqa: E402
 
-from kmfjax.engine import program_store  # noqa: E402
+from kmfjax.engine import op_count, program_store  # noqa: E402
 from kmfjax.engine.rollout import n_iterations, run_episodes  # noqa: E402
-
-PKG = os.sep + "kmfjax" + os.sep
-MJX = os.sep.join(["mujoco", "mjx"])
-
 
 class _Captured(Exception):
     pass
@@ -74,50 +70,13 @@ def episode_program(p, c, key, B: int):
     return seen["fn"], seen["args"]
 
 
-def origin(eqn) -> str:
-    """The innermost two kmfjax functions on the equation's traceback (``file:function``), with ``mjx`` for
-    equations made inside MuJoCo's MJX."""
-    tb = eqn.source_info.traceback
-    frames = [] if tb is None else tb.frames  # innermost first
-    ours = [f"{os.path.splitext(f.file_name.split(PKG, 1)[1])[0]}:{f.function_name}" for f in frames
-            if PKG in f.file_name]
-    label = " < ".join(ours[:2]) or "(made by vmap or autodiff: no kmfjax frame)"
-    return ("mjx in " + label) if any(MJX in f.file_name for f in frames) else label
-
-
-def _subjaxprs(eqn):
-    for v in eqn.params.values():
-        for x in (v if isinstance(v, (tuple, list)) else (v,)):
-            if isinstance(x, jax.extend.core.ClosedJaxpr):
-                yield x.jaxpr
-            elif isinstance(x, jax.extend.core.Jaxpr):
-                yield x
-
-
-def count_ops(jaxpr, weight: int = 1, static=None, dynamic=None):
-    """``(static, per_episode)`` Counters of equations by ``origin``; scans weigh their bodies by length."""
-    static = collections.Counter() if static is None else static
-    dynamic = collections.Counter() if dynamic is None else dynamic
-    for eqn in jaxpr.eqns:
-        subs = list(_subjaxprs(eqn))
-        if not subs:
-            o = origin(eqn)
-            static[o] += 1
-            dynamic[o] += weight
-            continue
-        w = weight * int(eqn.params.get("length", 1)) if eqn.primitive.name == "scan" else weight
-        for s in subs:
-            count_ops(s, w, static, dynamic)
-    return static, dynamic
-
-
-def op_table(fn, args, top: int) -> str:
-    closed = jax.make_jaxpr(fn)(*args)
-    static, dynamic = count_ops(closed.jaxpr)
+def op_table(fn, args, top: int, depth: int = 2, grep: str = "") -> str:
+    static, dynamic = op_count.count(jax.make_jaxpr(fn)(*args), depth)
     S, D = sum(static.values()), sum(dynamic.values())
     lines = [f"{'origin (innermost kmfjax functions)':<78} {'static':>8} {'share':>6} {'per episode':>12} {'share':>6}"]
-    for o, n in static.most_common(top):
-        lines.append(f"{o[:78]:<78} {n:>8} {n / S:>6.1%} {dynamic[o]:>12} {dynamic[o] / D:>6.1%}")
+    rows = [(o, n) for o, n in static.most_common() if grep in o][:top]
+    for o, n in rows:
+        lines.append(f"{o[-78:]:<78} {n:>8} {n / S:>6.1%} {dynamic[o]:>12} {dynamic[o] / D:>6.1%}")
     mjx_s = sum(n for o, n in static.items() if o.startswith("mjx"))
     mjx_d = sum(n for o, n in dynamic.items() if o.startswith("mjx"))
     lines.append(f"{'all of MJX':<78} {mjx_s:>8} {mjx_s / S:>6.1%} {mjx_d:>12} {mjx_d / D:>6.1%}")
@@ -157,8 +116,11 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--overrides", nargs="*", default=[], help="config overrides of the workload")
     ap.add_argument("--top", type=int, default=25, help="rows of the operations table")
+    ap.add_argument("--depth", type=int, default=2, help="kmfjax functions per origin in that table")
+    ap.add_argument("--grep", default="", help="only the origins that contain this")
     ap.add_argument("--profile", help="write a jax.profiler trace of one run here and read its kernels back")
     ap.add_argument("--no-ops", action="store_true", help="skip the operations table")
+    ap.add_argument("--ops-only", action="store_true", help="only the operations table (nothing compiled)")
     args = ap.parse_args(argv)
     cfg, p, c, key = workload(args.overrides, args.batch)
     B = args.batch
@@ -167,7 +129,9 @@ def main(argv=None):
           f"overrides {args.overrides or 'none'}", flush=True)
     fn, fargs = episode_program(p, c, key, B)
     if not args.no_ops:
-        print("\n1. Operations by origin (jaxpr equations):\n" + op_table(fn, fargs, args.top), flush=True)
+        print("\n1. Operations by origin (jaxpr equations):\n" + op_table(fn, fargs, args.top, args.depth, args.grep), flush=True)
+    if args.ops_only:
+        return
 
     t0 = time.perf_counter()
     lowered = fn.lower(*fargs)

@@ -4,7 +4,7 @@
 # analysis, and the test suite on the GPU and on the CPU, for each tree in TREES side by side.
 #   OUT=/some/dir TREES="base:/tmp/base new:$PWD" bash experiments/speed_gpu.sh [S W B P T C ...]
 # S start-up (cold, warm)   W sigma sweep (4 jobs, cold)   B bench, batch 16,384   P cost analysis + profile
-# F compile and run time under XLA GPU flags (autotuning, Triton gemm)
+# F compile and run time under XLA GPU flags (no autotuning; while loops in command buffers, i.e. CUDA graphs)
 # T the default suite on the GPU (-x, first failure kept)   C the same suite with JAX_PLATFORMS=cpu
 # Each part writes $OUT/<tree>_<part>.txt; SUITE_S (default 240) bounds each suite run.
 set -u
@@ -40,10 +40,11 @@ for part in ${@:-S W B P T C}; do
            timed "sigma sweep, 4 jobs, cold" env HOME=$home python3 -m kmfjax.app.cli -m experiment=robustness progress=false \
              sigma=0.01,0.02,0.03,0.04 hydra.sweep.dir=/tmp/sweep_$name > "$OUT/${name}_sweep.log" 2>&1 ;;
         B) python3 experiments/bench.py --batches 16384 --plants kinematic --reference 0 --split-batch 0 2>&1 | filter ;;
-        P) [ -f experiments/cost_analysis.py ] && python3 experiments/cost_analysis.py --batch 16384 --profile "$OUT/profile_$name" 2>&1 | filter ;;
-        F) for flags in "--xla_gpu_autotune_level=0" "--xla_gpu_autotune_level=0 --xla_gpu_enable_triton_gemm=false"; do
+        P) python3 experiments/cost_analysis.py --batch 16384 --top 8 --profile /tmp/profile_$name 2>&1 | filter ;;
+        F) for flags in "--xla_gpu_autotune_level=0" \
+                        "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"; do
              echo "--- XLA_FLAGS='$flags'"
-             XLA_FLAGS="$flags" python3 experiments/cost_analysis.py --batch 16384 --no-ops 2>&1 | filter | grep -E "compile s|run s|episodes/s|deserialise"
+             XLA_FLAGS="$flags" timeout 150 python3 experiments/cost_analysis.py --batch 16384 --no-ops 2>&1 | filter | tail -14
            done ;;
         T) timeout "$SUITE_S" python3 -m pytest -x -p no:cacheprovider 2>&1 | filter | tail -150 ;;
         C) JAX_PLATFORMS=cpu timeout "$SUITE_S" python3 -m pytest -x -p no:cacheprovider 2>&1 | filter | tail -60 ;;

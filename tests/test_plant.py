@@ -15,7 +15,7 @@ import pytest
 import kmfjax.dq as kd
 from dqref import CONTINUUM9_ALPHA, dh_chain
 from kmfjax.sim import robots
-from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset
+from kmfjax.sim.plant import PlantConfig, actuate, joint_positions, make_plant, observe, poses_at, reset, unobserved
 
 ALL_SITES = [f"link{i}_end" for i in range(1, 10)]
 
@@ -232,3 +232,34 @@ def test_the_gravity_scenario_sags_a_centimetre_on_well_damped_servos():
 
     (g,) = scenario_table(["gravity"], settle_steps=60, horizon=10)
     assert g["tip_mm"] >= 10.0 and g["settle_steps"] <= 2 and g["overshoot"] < 0.05, g
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64], ids=["f32", "f64"])
+def test_an_unobserved_start_actuated_by_zero_is_reset_bit_for_bit(c9, dtype):
+    """The engine's opening iteration: ``actuate(unobserved(q), 0)`` is ``reset(q)``, clipping included."""
+    with jax.enable_x64(dtype == np.float64):
+        plant = make_plant(c9)
+        for q in np.random.default_rng(7).uniform(-4.0, 4.0, (4, 9)).astype(dtype):  # some beyond the ranges
+            want, got = reset(plant, q), actuate(plant, unobserved(plant, q), np.zeros(9, dtype))
+            np.testing.assert_array_equal(np.asarray(observe(plant, got)), np.asarray(observe(plant, want)))
+            np.testing.assert_array_equal(np.asarray(got.command), np.asarray(want.command))
+        before = unobserved(plant, np.zeros(9, dtype))
+        assert not np.any(np.asarray(before.data.site_xmat))  # nothing computed yet
+
+
+def test_unobserved_is_for_the_kinematic_plant_only(c9):
+    with pytest.raises(ValueError, match="kinematic plant"):
+        unobserved(make_plant(c9, PlantConfig(mode="dynamic")), np.zeros(9, np.float32))
+
+
+def test_putting_a_plant_on_the_device_compiles_nothing(c9):
+    """Its arrays are made on the host and copied: no small conversion program is compiled at each start
+    (only MJX's own ``put_model`` compiles one, warmed here)."""
+    from kmfjax.engine import compile_time
+    from kmfjax.sim._mjx import mjx
+
+    jax.clear_caches()
+    mjx.put_model(c9.model)
+    before = compile_time.totals()
+    make_plant(c9, PlantConfig(joint_limit=1.0, n_enabled=5))
+    assert (compile_time.totals() - before).compile_s == 0.0

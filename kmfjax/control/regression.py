@@ -266,12 +266,11 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
             return weights
         return weights / jnp.maximum(safe_sqrt(dists_sq(u)), floor)
 
-    def total(u):
-        d2 = dists_sq(u)
+    def total(d2):
         return jnp.sum(weights * (jnp.sqrt(d2 + floor**2) if irls else d2))
 
     def step(carry, _):
-        w, f = carry  # f = total(w), carried from the step before
+        w, f = carry  # f = total(dists_sq(w)), carried from the step before
         pw = point_weights(w)
         r, J = residual_and_jacobian(D, Qs, pw, w, L)
         J = J * mask[None, :]
@@ -286,14 +285,17 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
             delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
             w_new = optax.projections.projection_box(w - delta, lo, hi) * mask
         w_new = jnp.where(jnp.all(jnp.isfinite(w_new)), w_new, w)
-        # Keep a step only if it does not increase the objective (else try half of it).
+        # Keep a step only if it does not increase the objective (else try half of it). Both trial
+        # points go through one evaluation of the objective, a loop of two: half the program's code
+        # for it, the same numbers. (Measured: evaluating them as a batch of two (vmap), or reusing the
+        # chosen point's distances for the next step's point weights, changes the rounding.)
         w_half = 0.5 * (w + w_new)
-        f_new, f_half = total(w_new), total(w_half)
+        _, (f_new, f_half) = jax.lax.scan(lambda c, u: (c, total(dists_sq(u))), None, jnp.stack([w_new, w_half]))
         take_new, take_half = f_new <= jnp.minimum(f, f_half), f_half <= f
         w = jnp.where(take_new, w_new, jnp.where(take_half, w_half, w))
         return (w, jnp.where(take_new, f_new, jnp.where(take_half, f_half, f))), None
 
-    (w, _), _ = jax.lax.scan(step, (w, total(w)), None, length=config.gn_steps if steps is None else int(steps))
+    (w, _), _ = jax.lax.scan(step, (w, total(dists_sq(w))), None, length=config.gn_steps if steps is None else int(steps))
     return w
 
 

@@ -22,7 +22,8 @@ def use_compilation_cache(path) -> str | None:
     set (``JAX_COMPILATION_CACHE_DIR`` or ``jax_compilation_cache_dir``) or ``path`` is ``None``.
 
     Returns the folder in use. JAX fixes the folder at its first compilation in a process, so
-    call this before anything is compiled (``run`` does).
+    call this before anything is compiled (``run`` does). A folder set here keeps every program, however
+    quick to compile (``jax_persistent_cache_min_compile_time_secs`` 0); one set by you keeps your settings.
     """
     current = jax.config.jax_compilation_cache_dir
     if current or path is None:
@@ -34,6 +35,9 @@ def use_compilation_cache(path) -> str | None:
         log.warning("engine.compilation_cache=%s cannot be used (%s); compiling without a cache", path, e)
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    # Every program is kept, the small ones too (JAX keeps only those that took a second or more to
+    # compile): a warm start then loads them rather than compiling a dozen of them anew.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return str(folder)
 
 

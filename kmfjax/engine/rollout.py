@@ -38,7 +38,7 @@ import numpy as np
 from kmfjax.engine import program_store
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset
+from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
@@ -75,7 +75,12 @@ def episode_fn(config, trace: bool, change: bool = False):
         config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
         ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
-        ps = reset(plant, task.start_q)
+        # A kinematic plant starts unobserved and the scan opens with an extra iteration (-1) that
+        # actuates by zero, computing the start pose with the loop's own kinematics, and whose controller
+        # step is discarded: MJX's kinematics is then compiled once in the program, not twice (reset
+        # and actuate), a sixth of the program's operations. Other plants start from ``reset``.
+        lead = plant.mode == "kinematic"
+        ps = unobserved(plant, task.start_q) if lead else reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
         cs = ctrl.init(key, n, m, S, extra["noise"], plant.mode == "dynamic")
@@ -107,20 +112,24 @@ def episode_fn(config, trace: bool, change: bool = False):
 
         def body(carry, i):
             ps, cs, left, fault, at_stop = carry
+            first = (i < 0) if lead else jnp.asarray(False)  # the opening iteration: it only computes the start pose
             pl = plant_at(i)
             if change and ctrl.on_change is not None:
                 cs = ctrl.on_change(cs, extra["reset_memory"] & (i == extra["change_step"]))
             true_obs = observe(pl, ps)
-            fault = fault | ~jnp.all(jnp.isfinite(true_obs))
+            fault = fault | (~jnp.all(jnp.isfinite(true_obs)) & ~first)
             obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
-            lost, left = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
+            lost, left_new = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
+            left = jnp.where(first, left, left_new) if lead else left_new
             obs = jnp.where(lost[:, None], jnp.nan, obs)
             aux = model_aux(pl, model, ps) if ctrl.needs_model else None
             aim, want = goal(i)
             cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux)
-            # A plant that failed: the episode stops where it is (reported as numerical).
-            cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(fault, a, c), cs, cs_new)
-            b = jnp.where(fault, jnp.zeros_like(b), b)
+            # A plant that failed: the episode stops where it is (reported as numerical). The opening
+            # iteration keeps the controller's state and sends nothing.
+            hold = fault | first
+            cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(hold, a, c), cs, cs_new)
+            b = jnp.where(hold, jnp.zeros_like(b), b)
             true_dist = dq_dist(true_obs.astype(want.dtype), want)
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
             moving = ((cs_new.status.phase != DONE) | settling) & ~fault
@@ -144,7 +153,9 @@ def episode_fn(config, trace: bool, change: bool = False):
         left0 = jnp.zeros((n,), jnp.int32)
         at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
         (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
-                                                       jnp.arange(T))
+                                                       jnp.arange(-1 if lead else 0, T))
+        if lead:  # the opening iteration's rows
+            tr = jax.tree_util.tree_map(lambda x: x[1:], tr)
         # The true distances of every point to its target (no tracker noise), on the robot
         # as it is at the end.
         final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), goal(T)[1])
@@ -270,9 +281,9 @@ def run_episodes(
     if ctrl.needs_S:
         if S is None:
             raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
-        S = jnp.asarray(S, dtype)
+        S = np.asarray(S, dtype)
     else:
-        S = jnp.zeros((n, m), dtype)
+        S = np.zeros((n, m), dtype)
     devices = episode_devices(engine.devices)
     D = len(devices)
     chunk = min(int(engine.chunk_size), B)
@@ -303,11 +314,12 @@ def run_episodes(
     # compiles once.
     static = structure(config) if engine.traced_numbers else config
     fn = compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
-    values = {k: jnp.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
+    # The inputs are made on the host (NumPy): a conversion on the device would compile a small program.
+    values = {k: np.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
     extra = {"numbers": values,
-             "noise": jnp.asarray([engine.noise_pos, engine.noise_rot], dtype),
-             "dropout": jnp.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
-             "lookahead": jnp.int32(engine.lookahead)}
+             "noise": np.asarray([engine.noise_pos, engine.noise_rot], dtype),
+             "dropout": np.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
+             "lookahead": np.int32(engine.lookahead)}
     outs = []
     done = 0
     per = chunk // D
@@ -336,8 +348,8 @@ def run_episodes(
             ex = dict(extra)
             if change:
                 ex["after"] = take(plant_after) if plant_batched else plant_after
-                ex["change_step"] = jnp.int32(engine.change_step)
-                ex["reset_memory"] = jnp.asarray(bool(engine.reset_memory))
+                ex["change_step"] = np.int32(engine.change_step)
+                ex["reset_memory"] = np.bool_(engine.reset_memory)
             pl = take(plant) if plant_batched else put(plant)
             args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
             if D == 1:  # a stored program, when there is one, neither traces nor compiles

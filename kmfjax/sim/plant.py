@@ -48,7 +48,7 @@ from kmfjax.dq import dq_from_mujoco
 from kmfjax.sim.robots import Robot
 from kmfjax.control.episode import check_choices
 
-__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "observe", "actuate", "joint_positions", "jacobian",
+__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "unobserved", "observe", "actuate", "joint_positions", "jacobian",
            "settled_jacobian",
            "poses_at"]
 
@@ -218,12 +218,13 @@ def make_plant(robot: Robot, config: PlantConfig = PlantConfig()) -> Plant:
         jr[:, 1] = np.minimum(jr[:, 1], config.joint_limit)
     return Plant(
         model=_canonical_statics(mjx.put_model(model), model, config.mode),
-        site_ids=jnp.asarray(robot.site_ids, dtype=jnp.int32),
-        qpos_adr=jnp.asarray(robot.qpos_adr, dtype=jnp.int32),
-        joint_range=jnp.asarray(jr, dtype=jnp.float32),
-        enabled=jnp.asarray(enabled),
-        substeps=jnp.asarray(int(config.substeps), dtype=jnp.int32),
-        settle_tol=jnp.asarray(float(config.settle_tol), dtype=jnp.float32),
+        # Made on the host (NumPy) and copied (jnp.asarray would compile a small conversion program for each).
+        site_ids=jax.device_put(np.asarray(robot.site_ids, np.int32)),
+        qpos_adr=jax.device_put(np.asarray(robot.qpos_adr, np.int32)),
+        joint_range=jax.device_put(jr.astype(np.float32)),
+        enabled=jax.device_put(enabled),
+        substeps=jax.device_put(np.int32(config.substeps)),
+        settle_tol=jax.device_put(np.float32(config.settle_tol)),
         mode=config.mode,
     )
 
@@ -288,6 +289,19 @@ def reset(plant: Plant, q0=None) -> PlantState:
     data = _kinematics(plant, data, q0)
     if plant.mode == "dynamic":
         data = data.replace(ctrl=q0.astype(data.ctrl.dtype))
+    return PlantState(data=data, command=q0, unsettled=_zero_count())
+
+
+@jax.jit
+def unobserved(plant: Plant, q0=None) -> PlantState:
+    """Kinematic mode: ``reset``'s state before its kinematics, its site poses not computed yet (zeros);
+    ``actuate(plant, state, zeros)`` then gives ``reset(plant, q0)`` (the engine's scan does this in an
+    opening iteration, so that its program holds MJX's kinematics once)."""
+    if plant.mode != "kinematic":
+        raise ValueError(f"unobserved is for the kinematic plant, not the {plant.mode!r} one")
+    data = mjx.make_data(plant.model)
+    q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
+    q0 = jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
     return PlantState(data=data, command=q0, unsettled=_zero_count())
 
 

@@ -122,11 +122,12 @@ def random_tasks(
     m = plant.n_joints
     if int(n) < 1:
         raise ValueError(f"the number of random tasks must be >= 1, got {n}")
-    lo = jnp.broadcast_to(jnp.asarray(q_low, jnp.float32), (m,))
-    hi = jnp.broadcast_to(jnp.asarray(q_high, jnp.float32), (m,))
-    if bool(jnp.any(lo > hi)):
-        raise ValueError(f"random task range: q_low must be <= q_high per joint, got {np.asarray(lo)} > {np.asarray(hi)}")
-    start = jnp.zeros(m, jnp.float32) if start_q is None else jnp.asarray(start_q, jnp.float32)
+    # The program's inputs are made on the host (NumPy), so that nothing but the draw itself compiles.
+    lo = np.broadcast_to(np.asarray(q_low, np.float32), (m,))
+    hi = np.broadcast_to(np.asarray(q_high, np.float32), (m,))
+    if np.any(lo > hi):
+        raise ValueError(f"random task range: q_low must be <= q_high per joint, got {lo} > {hi}")
+    start = np.zeros(m, np.float32) if start_q is None else np.asarray(start_q, np.float32)
     # Drawn in blocks of TASK_BLOCK consecutive indices that start at multiples of TASK_BLOCK, each
     # by the one compiled program: task i is then the same to the last bit whatever n and
     # first_index (a program vmapped over another batch size may round the poses differently).
@@ -135,7 +136,9 @@ def random_tasks(
     c = int(candidates)
     draw = lambda *args: _draw(*args, c)  # noqa: E731
     call = _call if call is None else call
-    blocks = [call(("random_tasks", c), draw, (plant, key, s + jnp.arange(TASK_BLOCK), lo, hi, start, jnp.float32(min_dist)))
+    index = jax.dtypes.canonicalize_dtype(np.int64)  # jnp.arange's: int32, or int64 in x64 mode
+    blocks = [call(("random_tasks", c), draw, (plant, key, np.arange(s, s + TASK_BLOCK, dtype=index), lo, hi, start,
+                                               np.float32(min_dist)))
               for s in range(lo_block, end, TASK_BLOCK)]
     both = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *blocks) if len(blocks) > 1 else blocks[0]
     return jax.tree_util.tree_map(lambda x: x[first - lo_block:end - lo_block], both)
@@ -151,14 +154,19 @@ def _call(static, program, args):
 @functools.partial(jax.jit, static_argnums=(7,))
 def _draw(plant, key, index, lo, hi, start, min_dist, candidates):
     m = start.shape[0]
-    start_poses = poses_at(plant, start)
     enabled = plant.enabled.astype(jnp.float32)
 
     def one(i):
         k = jax.random.fold_in(key, i)
         qs = jax.random.uniform(k, (candidates, m), minval=lo, maxval=hi)
         qs = enabled * qs + (1.0 - enabled) * start
-        poses = jax.vmap(lambda q: poses_at(plant, q))(qs)
+        if plant.mode == "quasistatic":  # (settled poses: a batch of another size would round them differently)
+            poses, start_poses = jax.vmap(lambda q: poses_at(plant, q))(qs), poses_at(plant, start)
+        else:
+            # The start's poses with the candidates', by the one kinematics in the program (a second
+            # call would compile MJX's kinematics twice: twice the code to compile and to load).
+            poses = jax.vmap(lambda q: poses_at(plant, q))(jnp.concatenate([qs, start[None]]))
+            poses, start_poses = poses[:candidates], poses[candidates]
         far = jnp.max(dq_dist(start_poses[None], poses), axis=-1)  # (candidates,)
         ok = far >= min_dist
         pick = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(far))

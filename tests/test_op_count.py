@@ -1,0 +1,85 @@
+"""kmfjax.engine.op_count, and what it shows of the engine's programs: an episode program on the kinematic
+plant holds MJX's kinematics once (the start pose comes from the loop's own kinematics), the target draw
+holds it once, and the Gauss-Newton line search evaluates its two trial points with one copy of the objective."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from kmfjax.control.kmf import KMFConfig
+from kmfjax.dq import qmul
+from kmfjax.engine import op_count
+from kmfjax.engine.rollout import compiled_chunk, oracle_assignment
+from kmfjax.engine.traced import numbers, structure
+from kmfjax.sim import robots
+from kmfjax.sim.plant import PlantConfig, make_plant, poses_at
+from kmfjax.sim.targets import _draw, random_tasks
+
+
+def test_scans_count_their_length_and_origins_name_kmfjax_functions():
+    def f(q):
+        return jax.lax.scan(lambda c, _: (qmul(c, q), None), q, None, length=7)[0]
+
+    static, per_call = op_count.count(jax.make_jaxpr(f)(np.array([1.0, 0, 0, 0], np.float32)))
+    inside = [o for o in static if "dq/_quat:qmul" in o]
+    assert inside and all(per_call[o] == 7 * static[o] for o in inside)
+    assert not any(o.startswith("mjx") for o in static)
+
+
+def _episode_jaxpr(mode: str):
+    robot = robots.make("planar2")
+    plant = make_plant(robot, PlantConfig(mode=mode))
+    tasks = random_tasks(plant, jax.random.key(0), 2, -0.5, 0.5)
+    cfg = KMFConfig(budget=10)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(np.arange(2))
+    extra = {"numbers": {k: np.asarray(v, np.float32) for k, v in numbers(cfg).items()},
+             "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1)}
+    fn = compiled_chunk(structure(cfg), False)
+    S = np.asarray(oracle_assignment(robot, plant), np.float32)
+    return op_count.count(jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra), depth=4)[0]
+
+
+def _mjx_under(static, function: str) -> int:
+    return sum(n for o, n in static.items() if o.startswith("mjx") and function in o)
+
+
+def test_an_episode_program_on_the_kinematic_plant_holds_mjx_kinematics_once():
+    static = _episode_jaxpr("kinematic")
+    assert _mjx_under(static, "plant:actuate") > 0
+    assert _mjx_under(static, "plant:reset") == 0
+    # The dynamic plant still starts from reset (its physics steps cannot make the start pose).
+    assert _mjx_under(_episode_jaxpr("dynamic"), "plant:reset") > 0
+
+
+def test_the_target_draw_holds_mjx_kinematics_once():
+    plant = make_plant(robots.make("continuum9"))
+    lo = np.full(9, -0.5, np.float32)
+    one = op_count.count(jax.make_jaxpr(lambda q: poses_at(plant, q))(lo))[0]
+    draw = op_count.count(jax.make_jaxpr(lambda *a: _draw(*a, 16))(
+        plant, jax.random.key(0), np.arange(4, dtype=np.int32), lo, -lo, np.zeros(9, np.float32), np.float32(0)))[0]
+    mjx = lambda c: sum(n for o, n in c.items() if o.startswith("mjx"))  # noqa: E731
+    # vmap's batching adds a few (measured 1.13x one call); two calls, the start's and the candidates', were 2.1x.
+    assert 0 < mjx(one) <= mjx(draw) < 1.5 * mjx(one)
+
+
+def test_the_line_search_evaluates_the_objective_once_per_step():
+    """``_gauss_newton``'s step: one evaluation of the distances for both trial points (a loop of two), one for the
+    point weights, and the residual's own."""
+    from kmfjax.control.regression import RegressionConfig, _gauss_newton
+
+    rng = np.random.default_rng(0)
+    k, n = 6, 3
+    D = np.tile(np.array([1.0, 0, 0, 0, 0, 0, 0, 0], np.float32), (n, 1))
+    Qs = np.tile(D[:, None], (1, k, 1))
+    Qs = Qs + 0.01 * rng.standard_normal(Qs.shape).astype(np.float32)
+    w = np.full(k, 0.1, np.float32)
+    cfg = RegressionConfig()
+    jaxpr = jax.make_jaxpr(lambda w: _gauss_newton(D, Qs, np.ones(n, np.float32), np.ones(k, np.float32), w, cfg,
+                                                     irls=True))(w)
+    static = op_count.count(jaxpr, depth=16)[0]
+    trials = sum(v for o, v in static.items() if "_gauss_newton.<locals>.step" in o and "dists_sq" in o
+                 and "point_weights" not in o)
+    weights = sum(v for o, v in static.items() if "point_weights" in o and "dists_sq" in o)
+    assert weights > 0 and trials == pytest.approx(weights, rel=0.1)  # one evaluation each, not two for the trials
