@@ -16,7 +16,7 @@ The workload is the robustness experiment's (``experiments/bench.py``: continuum
 2. **The compiled program**: StableHLO operations, optimised HLO instructions and fusions (kernels), XLA's
    cost analysis (flops, bytes accessed; of the loop bodies once, not times their trip counts), the compile
    time, the size of the serialised executable (what the compilation cache keeps) and the time to load it back (what a warm start pays), and
-   the run time (second call) in episodes/s.
+   the run time (median of ``--repeats`` calls after the first) in episodes/s.
 3. With ``--profile``: the GPU kernels of one run, read from the trace (count, summed and merged busy time,
    the span), so busy / span says whether the device computes or waits for launches.
 """
@@ -115,6 +115,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--overrides", nargs="*", default=[], help="config overrides of the workload")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs after the first (their median is reported)")
     ap.add_argument("--top", type=int, default=25, help="rows of the operations table")
     ap.add_argument("--depth", type=int, default=2, help="kmfjax functions per origin in that table")
     ap.add_argument("--grep", default="", help="only the origins that contain this")
@@ -154,16 +155,19 @@ def main(argv=None):
     cost = cost[0] if isinstance(cost, (list, tuple)) else (cost or {})
     out = compiled(*fargs)
     jax.block_until_ready(out)
-    t0 = time.perf_counter()
-    out = compiled(*fargs)
-    jax.block_until_ready(out)
-    run_s = time.perf_counter() - t0
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        out = compiled(*fargs)
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    run_s = float(np.median(times))
     rows = [("StableHLO operations", stablehlo), ("optimised HLO instructions", instructions),
             ("fusions (kernels)", fusions), ("XLA flops (loop bodies once)", f"{cost.get('flops', float('nan')):.3g}"),
             ("XLA bytes accessed (loop bodies once)", f"{cost.get('bytes accessed', float('nan')):.3g}"),
             ("trace + lower s", f"{lower_s:.2f}"), ("compile s", f"{compile_s:.2f}"),
             ("serialised executable MB", f"{entry / 2**20:.2f}"), ("deserialise s", f"{load_s:.2f}"),
-            ("run s (second call)", f"{run_s:.3f}"), ("episodes/s", f"{B / run_s:.0f}"),
+            (f"run s (median of {args.repeats} after the first)", f"{run_s:.3f}"), ("episodes/s", f"{B / run_s:.0f}"),
             ("success", f"{float(np.mean(out['success'])):.3f}")]
     print("\n2. The compiled program:")
     for k, v in rows:

@@ -127,12 +127,15 @@ def test_vmap_equals_loop_and_jit_equals_eager(dtype, tol):
     batched = run(d, Q)
     batched = (batched[0][:3], batched[1][:3])
     jitted = [solve(d[i], Q[i], CFG) for i in range(3)]
-    eager = dqreg(d[0], Q[0], CFG)  # not jitted (lax.scan still compiles its body)
-    np.testing.assert_allclose(np.asarray(eager[0]), np.asarray(jitted[0][0]), atol=1e-4)
-    eager = jitted
     # The achieved distance and the displacement the weights produce are the same to rounding;
     # the weights themselves only to what the iterative solver's rounding leaves in the
-    # objective's flattest direction (seen: up to 1.1e-3 in f32 between the programs).
+    # objective's flattest direction (seen: up to 1.1e-3 in f32 between the programs, and 4.2e-4
+    # between eager and jitted on an AMD EPYC with AVX-512, where the weights were once compared).
+    eager = dqreg(d[0], Q[0], CFG)  # not jitted (lax.scan still compiles its body)
+    np.testing.assert_allclose(float(eager[1]), float(jitted[0][1]), atol=1e-5)
+    moved = kd.dq_dist(kd.dqlc(Q[0], np.asarray(eager[0])), kd.dqlc(Q[0], np.asarray(jitted[0][0])))
+    assert float(moved) < 20 * tol, float(moved)
+    eager = jitted
     np.testing.assert_allclose(np.asarray(batched[1]), np.array([float(e[1]) for e in eager]), atol=1e-5)
     wl = np.stack([np.asarray(e[0]) for e in eager])
     moved = kd.dq_dist(kd.dqlc(Q[:3], np.asarray(batched[0])), kd.dqlc(Q[:3], wl))

@@ -5,7 +5,10 @@
 - each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
   actuate]`` for a fixed number of iterations (``budget`` + the controller's
   ``extra_steps`` + 1, so the last command's result is still judged; on a
-  dynamic plant ``SETTLE_STEPS`` more); every step goes through
+  dynamic plant ``SETTLE_STEPS`` more); on the kinematic plant the scan opens
+  with one more iteration that only actuates by zero from an unobserved start
+  (``plant.unobserved``), so that the start pose comes from the loop's own
+  kinematics and the program holds MJX's kinematics once; every step goes through
   ``kmfjax.control.bookkeeping.episode_step``, so once the state's phase is
   ``DONE`` the engine freezes the controller state and sends zero commands
   (the step that says ``DONE`` sends none either); a kinematic plant is then
