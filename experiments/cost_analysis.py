@@ -44,6 +44,7 @@ from bench import device_name, workload  # noqa: E402
 from kmfjax.engine import op_count, program_store  # noqa: E402
 from kmfjax.engine.rollout import n_iterations, run_episodes  # noqa: E402
 
+
 class _Captured(Exception):
     pass
 

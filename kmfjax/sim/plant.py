@@ -48,9 +48,8 @@ from kmfjax.dq import dq_from_mujoco
 from kmfjax.sim.robots import Robot
 from kmfjax.control.episode import check_choices
 
-__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "unobserved", "observe", "actuate", "joint_positions", "jacobian",
-           "settled_jacobian",
-           "poses_at"]
+__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "unobserved", "observe", "actuate", "joint_positions",
+           "jacobian", "settled_jacobian", "poses_at"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,14 +273,18 @@ def _zero_count():
     return jnp.zeros((), jnp.int32)
 
 
+def _start(plant: Plant, q0):  # fresh MJX data, and q0 (default zeros) clipped to the joint ranges
+    data = mjx.make_data(plant.model)
+    q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
+    return data, jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
+
+
 @jax.jit
 def reset(plant: Plant, q0=None) -> PlantState:
     """The plant at joint vector ``q0 (m,)`` (default zeros), at rest, commands = ``q0``. Quasi-static mode:
     ``q0`` is the actuator command, and the robot settles under it from its straight pose (for up to
     ``quasistatic.HOME_FACTOR`` times ``substeps`` steps)."""
-    data = mjx.make_data(plant.model)
-    q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
-    q0 = jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
+    data, q0 = _start(plant, q0)
     if plant.mode == "quasistatic":
         data, _ = quasistatic.settle(plant.model, data, q0, quasistatic.HOME_FACTOR * plant.substeps,
                                      plant.settle_tol)
@@ -294,14 +297,11 @@ def reset(plant: Plant, q0=None) -> PlantState:
 
 @jax.jit
 def unobserved(plant: Plant, q0=None) -> PlantState:
-    """Kinematic mode: ``reset``'s state before its kinematics, its site poses not computed yet (zeros);
-    ``actuate(plant, state, zeros)`` then gives ``reset(plant, q0)`` (the engine's scan does this in an
-    opening iteration, so that its program holds MJX's kinematics once)."""
+    """Kinematic mode: ``reset``'s state before its kinematics (site poses zeros); ``actuate(plant, state, 0)``
+    then gives ``reset(plant, q0)`` (the engine's opening iteration: its program holds MJX's kinematics once)."""
     if plant.mode != "kinematic":
         raise ValueError(f"unobserved is for the kinematic plant, not the {plant.mode!r} one")
-    data = mjx.make_data(plant.model)
-    q0 = jnp.zeros(plant.n_joints, data.qpos.dtype) if q0 is None else jnp.asarray(q0, data.qpos.dtype)
-    q0 = jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
+    data, q0 = _start(plant, q0)
     return PlantState(data=data, command=q0, unsettled=_zero_count())
 
 

@@ -155,19 +155,22 @@ def _call(static, program, args):
 def _draw(plant, key, index, lo, hi, start, min_dist, candidates):
     m = start.shape[0]
     enabled = plant.enabled.astype(jnp.float32)
+    # Quasi-static robots: the start's settled poses once, apart (in a batch of another size they would
+    # round differently). The others: with each task's candidates, by the one kinematics in the program
+    # (a second call would compile MJX's kinematics twice: twice the code to compile and to load).
+    apart = plant.mode == "quasistatic"
+    start_poses = poses_at(plant, start) if apart else None
 
     def one(i):
         k = jax.random.fold_in(key, i)
         qs = jax.random.uniform(k, (candidates, m), minval=lo, maxval=hi)
         qs = enabled * qs + (1.0 - enabled) * start
-        if plant.mode == "quasistatic":  # (settled poses: a batch of another size would round them differently)
-            poses, start_poses = jax.vmap(lambda q: poses_at(plant, q))(qs), poses_at(plant, start)
+        if apart:
+            poses, here = jax.vmap(lambda q: poses_at(plant, q))(qs), start_poses
         else:
-            # The start's poses with the candidates', by the one kinematics in the program (a second
-            # call would compile MJX's kinematics twice: twice the code to compile and to load).
             poses = jax.vmap(lambda q: poses_at(plant, q))(jnp.concatenate([qs, start[None]]))
-            poses, start_poses = poses[:candidates], poses[candidates]
-        far = jnp.max(dq_dist(start_poses[None], poses), axis=-1)  # (candidates,)
+            poses, here = poses[:candidates], poses[candidates]
+        far = jnp.max(dq_dist(here[None], poses), axis=-1)  # (candidates,)
         ok = far >= min_dist
         pick = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(far))
         return Task(start_q=start, targets=poses[pick], target_q=qs[pick])
