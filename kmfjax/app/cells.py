@@ -15,7 +15,7 @@ import time
 import jax
 import numpy as np
 
-from kmfjax.engine import program_store
+from kmfjax.engine import result_store
 from kmfjax.engine.rollout import oracle_assignment, run_episodes
 from kmfjax.app.plan import Cell, Plan
 from kmfjax.sim.plant import Plant, make_plant
@@ -72,13 +72,13 @@ def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start
                                  waypoints=t.waypoints, waypoint_range=t.waypoint_range,
                                  path_candidates=t.path_candidates, reach=[t.reach_mm * 1e-3, np.radians(t.reach_deg)],
                                  start=t.start,
-                                 first_index=start, call=functools.partial(program_store.call, "targets"))
+                                 first_index=start, call=functools.partial(result_store.call, "targets"))
         reach = np.asarray(reach, np.float64)
         return tasks, start + np.arange(count), {"path_reach_mm": 1e3 * reach[:, 0], "path_reach_deg": np.degrees(reach[:, 1])}
     if cell.task == "random":
         tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), count, lo, hi, start_q=home,
                              min_dist=p.task.min_dist, candidates=p.task.candidates,
-                             first_index=start, call=functools.partial(program_store.call, "targets"))
+                             first_index=start, call=functools.partial(result_store.call, "targets"))
         return tasks, start + np.arange(count), {}
     return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int), {}
 

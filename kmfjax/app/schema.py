@@ -270,7 +270,8 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmf
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
     ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles;
     ``programs``: also keep the episode programs themselves in its ``programs/`` folder
-    (``kmfjax.engine.program_store``), so that a warm start does not trace them either (``false``: off)."""
+    (``kmfjax.engine.program_store``), so that a warm start does not trace them either, and the drawn
+    targets (``kmfjax.engine.result_store``), so that it does not load the target program (``false``: off)."""
 
 
 #: ``ScenarioSettings``.
