@@ -6,6 +6,7 @@
 # S start-up (cold, warm)   W sigma sweep (4 jobs, cold)   B bench, batch 16,384   P cost analysis + profile
 # F compile and run time under XLA GPU flags (no autotuning; while loops in command buffers, i.e. CUDA graphs)
 # T the default suite on the GPU (-x, first failure kept)   C the same suite with JAX_PLATFORMS=cpu
+# X the main job with engine.matmul_precision=default (TF32 products) beside S's float32 ones (run S first)
 # Each part writes $OUT/<tree>_<part>.txt; SUITE_S (default 240) bounds each suite run.
 set -u
 OUT=${OUT:-/tmp/speed_gpu}
@@ -34,7 +35,15 @@ for part in ${@:-S W B P T C}; do
            for pass in cold warm; do
              timed "robustness 1000 episodes, $pass" env HOME=$home python3 -m kmfjax.app.cli experiment=robustness \
                progress=false hydra.run.dir=/tmp/runs_$name/$pass > "$OUT/${name}_robustness_$pass.log" 2>&1
-             python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print({k: s.get(k) for k in ('wall_s','compile_s','chunks_wall_s','success_rate')})" /tmp/runs_$name/$pass/summary.json
+             python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print({k: s.get(k) for k in ('wall_s','compile_s','chunks_wall_s','successes','episodes','steps_median','final_dist_max_median','backend')})" /tmp/runs_$name/$pass/summary.json
+           done ;;
+        X) home=/tmp/home_$name; mkdir -p "$home"
+           timed "robustness 1000 episodes, engine.matmul_precision=default" env HOME=$home python3 -m kmfjax.app.cli \
+             experiment=robustness progress=false engine.matmul_precision=default hydra.run.dir=/tmp/runs_$name/tf32 \
+             > "$OUT/${name}_robustness_tf32.log" 2>&1
+           for run in warm tf32; do
+             python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print(sys.argv[2], {k: s.get(k) for k in ('successes','episodes','success_rate','ci_low','ci_high','steps_median','final_dist_max_median','wall_s')})" \
+               /tmp/runs_$name/$run/summary.json $run
            done ;;
         W) home=/tmp/home_sweep_$name; rm -rf "$home"; mkdir -p "$home"
            timed "sigma sweep, 4 jobs, cold" env HOME=$home python3 -m kmfjax.app.cli -m experiment=robustness progress=false \

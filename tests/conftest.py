@@ -23,6 +23,11 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
+# On a GPU machine every pytest-xdist worker (one per core, -n auto) and every subprocess a test starts
+# shares the card: JAX's default of taking 75% of its memory when it starts would leave the second
+# process none. They take memory as they need it instead (a value of one's own is respected).
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
 import jax
 import numpy as np
 import pytest

@@ -215,3 +215,30 @@ def test_float64_engine_runs_in_float64_and_arrives():
     # Near targets (+-0.3 rad): the controller arrives.
     assert out["success"].sum() >= 3, out["steps"]
     assert np.all(out["final_dist"][out["success"]] < cfg.sigma)
+
+
+@pytest.mark.parametrize("setting, traced", [("highest", "highest"), ("default", None)])
+def test_episode_programs_are_traced_at_the_engines_matmul_precision(three, monkeypatch, setting, traced):
+    """``engine.matmul_precision``: the episode program is traced (so stored and compiled) with float32
+    products in float32 (``highest``, default), or at JAX's own choice (``default``: TF32 on recent GPUs)."""
+    from kmfjax.engine import program_store
+
+    robot, plant, S = three
+    seen = []
+
+    class Traced(Exception):
+        pass
+
+    def spy(name, static, fn, args):
+        seen.append(jax.config.jax_default_matmul_precision)
+        raise Traced  # nothing needs compiling to know the setting
+
+    monkeypatch.setattr(program_store, "call", spy)
+    tasks = stack_tasks(named_task(plant, "table4_task1"), 2)
+    with pytest.raises(Traced):
+        run_episodes(plant, tasks, CFG, jax.random.key(0), S=S,
+                     engine=EngineConfig(chunk_size=2, matmul_precision=setting))
+    assert seen == [traced]
+    assert jax.config.jax_default_matmul_precision is None  # only inside the call
+    with pytest.raises(ValueError, match=r"engine.matmul_precision must be one of \['highest', 'default'\]"):
+        EngineConfig(matmul_precision="tf32")

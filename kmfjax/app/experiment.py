@@ -180,7 +180,7 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
              p.experiment, len(p.cells), E, size, p.label, p.robot_name, p.plant.mode,
              jax.default_backend(), out, f" (resuming: {done} episodes already done)" if done else "")
     first = True
-    with program_store.using(programs), arithmetic(p.engine.dtype), _progress_bar(len(p.cells) * E, p.progress) as bar:
+    with program_store.using(programs), arithmetic(p.engine.dtype, p.engine.matmul_precision), _progress_bar(len(p.cells) * E, p.progress) as bar:
         bar.update(done)
         for cell in p.cells:
             pending = store.pending(cell.index)

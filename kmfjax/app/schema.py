@@ -267,6 +267,8 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmf
     ``dtype``: float32 (default) or float64 arithmetic (JAX's x64 mode, plant included);
     ``traced_numbers``: the controller's float settings as data, one program for every value (default;
     ``false``: one program per value);
+    ``matmul_precision``: float32 matrix products in float32 on every platform (``highest``, default) or at
+    JAX's choice (``default``: TensorFloat-32 on recent NVIDIA GPUs);
     ``compilation_cache``: a folder where JAX keeps compiled programs between processes (null: off;
     ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles;
     ``programs``: also keep the episode programs themselves in its ``programs/`` folder

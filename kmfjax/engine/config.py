@@ -43,7 +43,12 @@ class EngineConfig:
     ``False`` compiles them in as constants, one program per value (the earlier behaviour, kept
     to measure against: ``experiments/bench.py --startup``). ``lookahead``: in a tracking episode (a task
     with a ``path``, ``kmfjax.engine.tracking``), the controller aims at the path's pose this many
-    frames ahead (1: where the command's result is seen); data, not compiled in.
+    frames ahead (1: where the command's result is seen); data, not compiled in. ``matmul_precision``:
+    how float32 matrix products are computed while the episode and target programs are traced
+    (``jax.default_matmul_precision``): ``"highest"`` (default) in float32 on every platform; ``"default"``
+    leaves JAX's choice, which on recent NVIDIA GPUs is TensorFloat-32 (a 10-bit mantissa: MJX's
+    kinematics and the controllers' regressions then lose about three decimal digits). On a CPU both give
+    the same bits (docs/speed.md).
     """
 
     chunk_size: int = 256
@@ -58,6 +63,7 @@ class EngineConfig:
     dtype: Literal["float32", "float64"] = "float32"
     traced_numbers: bool = True
     lookahead: int = 1
+    matmul_precision: Literal["highest", "default"] = "highest"
 
     def __post_init__(self):
         check_choices(self, "engine")

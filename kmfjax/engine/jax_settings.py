@@ -12,7 +12,7 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["use_compilation_cache", "arithmetic"]
+__all__ = ["use_compilation_cache", "arithmetic", "matmul_precision"]
 
 log = logging.getLogger("kmfjax")
 
@@ -41,7 +41,18 @@ def use_compilation_cache(path) -> str | None:
     return str(folder)
 
 
-def arithmetic(dtype: str):
+def matmul_precision(name: str):
+    """A context in which float32 matrix products are traced at ``name`` (``EngineConfig.matmul_precision``):
+    ``"highest"``, float32 products on every platform (``jax.default_matmul_precision("highest")``);
+    ``"default"`` changes nothing (JAX's choice, or one's own setting). JAX keeps the setting per thread:
+    enter it in the thread that traces."""
+    return jax.default_matmul_precision("highest") if name == "highest" else contextlib.nullcontext()
+
+
+@contextlib.contextmanager
+def arithmetic(dtype: str, precision: str = "highest"):
     """A context in which the engine may compute in ``dtype``: ``"float64"`` switches JAX's x64 mode on
-    (make the plants inside it too, so that MJX computes in float64 as well); ``"float32"`` changes nothing."""
-    return jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext()
+    (make the plants inside it too, so that MJX computes in float64 as well); ``"float32"`` changes nothing;
+    and in which matrix products are traced at ``precision`` (``matmul_precision``)."""
+    with jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext(), matmul_precision(precision):
+        yield

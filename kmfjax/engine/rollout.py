@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kmfjax.engine import program_store
+from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
@@ -355,10 +356,11 @@ def run_episodes(
                 ex["reset_memory"] = np.bool_(engine.reset_memory)
             pl = take(plant) if plant_batched else put(plant)
             args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
-            if D == 1:  # a stored program, when there is one, neither traces nor compiles
-                return program_store.call("episodes", (static, bool(engine.trace), bool(plant_batched), change),
-                                          fn, args)
-            return fn(*args)
+            with matmul_precision(engine.matmul_precision):  # per thread: each device's thread traces its own
+                if D == 1:  # a stored program, when there is one, neither traces nor compiles
+                    return program_store.call("episodes", (static, bool(engine.trace), bool(plant_batched), change),
+                                              fn, args)
+                return fn(*args)
 
         if D == 1:
             pending = [dispatch(0)]
