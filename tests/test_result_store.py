@@ -90,6 +90,14 @@ def test_damaged_entry_is_computed_again(store):
     assert result_store.call("t", "s", _f, _args()) is not None and result_store.stats["hit"] == 1  # rewritten
 
 
+def test_an_unwritable_folder_only_keeps_nothing(store):
+    (store / "results").write_text("a file where the folder would be")
+    out = result_store.call("t", "s", _f, _args())
+    _same(out, _f(*_args()))
+    result_store.call("t", "s", _f, _args())
+    assert result_store.stats == {"hit": 0, "miss": 2}
+
+
 def test_large_results_are_not_kept(store, monkeypatch):
     monkeypatch.setattr(result_store, "MAX_BYTES", 8)
     result_store.call("t", "s", _f, _args())

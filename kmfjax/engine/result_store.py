@@ -19,10 +19,12 @@ note applies. ``stats`` counts hits and misses.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import pickle
 import tempfile
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -30,6 +32,8 @@ import numpy as np
 from kmfjax.engine import program_store
 
 __all__ = ["call", "stats", "MAX_BYTES", "MAX_ENTRIES"]
+
+log = logging.getLogger("kmfjax")
 
 #: Bumped when the layout of an entry changes.
 FORMAT = 1
@@ -83,9 +87,7 @@ def _read(path, meta):
     try:
         with open(path, "rb") as f:
             stored_meta, leaves, tree = pickle.load(f)
-    except FileNotFoundError:
-        return None
-    except Exception:  # a truncated or foreign file: computed again, and written over
+    except Exception:  # none yet, or a truncated or foreign file: computed again, and written over
         return None
     if stored_meta != meta:
         return None
@@ -107,12 +109,18 @@ def _write(path, meta, out) -> None:
         blob = pickle.dumps((meta, host, tree))
     except Exception:  # results that cannot be pickled are simply not kept
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-    with os.fdopen(fd, "wb") as f:
-        f.write(blob)
-    os.replace(tmp, path)  # atomic: a concurrent job sees no file or the whole one
-    _prune(path.parent, path)
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)  # atomic: a concurrent job sees no file or the whole one
+        _prune(path.parent, path)
+    except OSError as e:  # a full or read-only disk: the run goes on, the results are not kept
+        log.info("results of %s not kept (%s)", meta["program"], e)
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
 
 
 def call(name: str, static, jitted, args):
