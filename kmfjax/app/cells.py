@@ -54,6 +54,10 @@ class CellInputs:
     columns: dict = dataclasses.field(default_factory=dict)
 
 
+#: How the target draws are called: their kept results, or their stored program (``kmfjax.engine.result_store``).
+_DRAW = functools.partial(result_store.call, "targets")
+
+
 def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start: int, count: int):
     """``(tasks, target_id, columns)`` of episodes ``start .. start + count - 1`` of ``cell``; ``final_plant``:
     the robot at the end of an episode (the targets are reachable by it); ``columns``: per-episode columns of
@@ -72,13 +76,13 @@ def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start
                                  waypoints=t.waypoints, waypoint_range=t.waypoint_range,
                                  path_candidates=t.path_candidates, reach=[t.reach_mm * 1e-3, np.radians(t.reach_deg)],
                                  start=t.start,
-                                 first_index=start, call=functools.partial(result_store.call, "targets"))
+                                 first_index=start, call=_DRAW)
         reach = np.asarray(reach, np.float64)
         return tasks, start + np.arange(count), {"path_reach_mm": 1e3 * reach[:, 0], "path_reach_deg": np.degrees(reach[:, 1])}
     if cell.task == "random":
         tasks = random_tasks(final_plant, jax.random.fold_in(key, 0), count, lo, hi, start_q=home,
                              min_dist=p.task.min_dist, candidates=p.task.candidates,
-                             first_index=start, call=functools.partial(result_store.call, "targets"))
+                             first_index=start, call=_DRAW)
         return tasks, start + np.arange(count), {}
     return stack_tasks(named_task(final_plant, cell.task, start_q=home), count), np.zeros(count, int), {}
 

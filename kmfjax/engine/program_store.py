@@ -52,7 +52,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["use", "using", "folder", "call", "forget", "entry_meta", "source_hash", "tree_hash", "stats", "MAX_AGE_DAYS", "MAX_ENTRIES"]
+__all__ = ["use", "using", "folder", "call", "forget", "entry_meta", "source_hash", "tree_hash", "stats", "stale", "write_atomic",
+           "MAX_AGE_DAYS", "MAX_ENTRIES"]
 
 log = logging.getLogger("kmfjax")
 
@@ -251,12 +252,32 @@ def _load(path: Path, meta: dict):
     return _Program(jax.jit(exported.call), out_tree)
 
 
-def _prune(keep: Path) -> None:
-    entries = sorted(_folder.glob("*.program"), key=lambda p: p.stat().st_mtime, reverse=True)
+def stale(entries, keep: Path, max_entries: int) -> list[Path]:
+    """Of ``entries`` (files), those to remove: beyond the ``max_entries`` most recently used, or not used for
+    ``MAX_AGE_DAYS``; never ``keep`` (the one just written). Shared with ``kmfjax.engine.result_store``."""
+    entries = sorted(entries, key=lambda p: p.stat().st_mtime, reverse=True)
     old = time.time() - MAX_AGE_DAYS * 86400
-    for i, p in enumerate(entries):
-        if p != keep and (i >= MAX_ENTRIES or p.stat().st_mtime < old):
-            _remove(p)
+    return [p for i, p in enumerate(entries) if p != keep and (i >= max_entries or p.stat().st_mtime < old)]
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` through a temporary file beside it and a rename, so that a concurrent job sees
+    the old file or the new one, never part of one. An ``OSError`` (a full or read-only disk) leaves no
+    temporary file behind and is raised."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _prune(keep: Path) -> None:
+    for p in stale(_folder.glob("*.program"), keep, MAX_ENTRIES):
+        _remove(p)
+    old = time.time() - MAX_AGE_DAYS * 86400
     for note in _folder.glob("*.unexportable"):  # tried again after a while (a newer jax may export it)
         if note.stat().st_mtime < old:
             note.unlink(missing_ok=True)
@@ -269,10 +290,7 @@ def _store(path: Path, meta: dict, exported, out_tree) -> None:
         log.info("program %s not stored (%s: %s)", meta["program"], type(e).__name__, e)
         return
     for target, data in ((path, blob), (path.with_suffix(".json"), json.dumps(meta, indent=1).encode())):
-        fd, tmp = tempfile.mkstemp(dir=_folder, prefix=".tmp-")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, target)  # atomic: a concurrent job sees the old file or the new one
+        write_atomic(target, data)
     _prune(path)
 
 

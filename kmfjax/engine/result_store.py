@@ -22,9 +22,6 @@ import hashlib
 import logging
 import os
 import pickle
-import tempfile
-import time
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -68,11 +65,8 @@ def _prune(folder, keep) -> None:
     if folder in _pruned:
         return
     _pruned.add(folder)
-    entries = sorted(folder.glob("*.results"), key=lambda p: p.stat().st_mtime, reverse=True)
-    old = time.time() - program_store.MAX_AGE_DAYS * 86400
-    for i, p in enumerate(entries):
-        if p != keep and (i >= MAX_ENTRIES or p.stat().st_mtime < old):
-            p.unlink(missing_ok=True)
+    for p in program_store.stale(folder.glob("*.results"), keep, MAX_ENTRIES):
+        p.unlink(missing_ok=True)
 
 
 def _restore(x):
@@ -109,18 +103,12 @@ def _write(path, meta, out) -> None:
         blob = pickle.dumps((meta, host, tree))
     except Exception:  # results that cannot be pickled are simply not kept
         return
-    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob)
-        os.replace(tmp, path)  # atomic: a concurrent job sees no file or the whole one
+        program_store.write_atomic(path, blob)
         _prune(path.parent, path)
     except OSError as e:  # a full or read-only disk: the run goes on, the results are not kept
         log.info("results of %s not kept (%s)", meta["program"], e)
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
 
 
 def call(name: str, static, jitted, args):
