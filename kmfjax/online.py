@@ -47,6 +47,7 @@ import numpy as np
 from kmfjax.control.episode import DONE, PHASES, REASONS
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.control.registry import build, spec_of
+from kmfjax.engine.jax_settings import matmul_precision as precision
 
 __all__ = ["OnlineController", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
 
@@ -161,10 +162,17 @@ class OnlineController:
       tracking: the targets move (a path, one target per call: give each call the pose the robot should
         reach by the next frame): the controller never stops on success, only at its budget
         (``kmfjax.control.bookkeeping.Status.tracking``), as in the engine's tracking episodes.
+      matmul_precision: how float32 matrix products are traced, as the engine's
+        ``EngineConfig.matmul_precision``: ``"highest"`` (default) computes them in float32 on every
+        platform; ``"default"`` leaves JAX's choice (TensorFloat-32 on recent NVIDIA GPUs).
     """
 
     def __init__(self, config, n_points: int, n_actuators: int, S=None, *, key=0, tracker_noise=(0.0, 0.0),
-                 settles: bool = False, dtype=jnp.float32, tracking: bool = False):
+                 settles: bool = False, dtype=jnp.float32, tracking: bool = False,
+                 matmul_precision: str = "highest"):
+        if matmul_precision not in ("highest", "default"):
+            raise ValueError(f"matmul_precision must be 'highest' or 'default', got {matmul_precision!r}")
+        self.matmul_precision = matmul_precision
         self.config = config
         self.name = spec_of(config).name
         self._ctrl = build(config)
@@ -204,7 +212,8 @@ class OnlineController:
         ``keep_memory``: keep the state's ``memory`` (KMF's remembered displacements)."""
         if key is not None:
             self._key = jax.random.key(key) if isinstance(key, (int, np.integer)) else key
-        fresh = self._init(self._key, self._S, self._noise)
+        with precision(self.matmul_precision):  # traced (once) at the setting, as the engine's programs are
+            fresh = self._init(self._key, self._S, self._noise)
         if self.tracking:
             fresh = start_tracking(fresh)
         if keep_memory:
@@ -222,7 +231,8 @@ class OnlineController:
         tg = to_dq(targets, format, quat_order, self.n_points, "targets")
         if np.isnan(tg).any():
             raise ValueError("targets must be finite (a NaN row means a lost marker, which only poses may have)")
-        self.state, b, info = self._step(self.state, jnp.asarray(obs, self.dtype), jnp.asarray(tg, self.dtype))
+        with precision(self.matmul_precision):
+            self.state, b, info = self._step(self.state, jnp.asarray(obs, self.dtype), jnp.asarray(tg, self.dtype))
         self.steps += 1
         self.info = info
         return np.asarray(b)

@@ -178,6 +178,34 @@ def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, 
         online.OnlineController(CFG, 1, 3, S=np.ones((1, 3))).load(path)
 
 
+@pytest.mark.parametrize("setting, traced", [("highest", "highest"), ("default", None)])
+def test_the_online_controller_traces_at_its_matmul_precision(planar, monkeypatch, setting, traced):
+    """``matmul_precision``: the step program is traced with float32 products in float32 (``highest``,
+    default, as the engine's episode programs are), or at JAX's own choice (``default``: TF32 on recent
+    NVIDIA GPUs, where a closed loop then ends elsewhere); only inside the call."""
+    plant, S = planar
+    seen = []
+
+    class Traced(Exception):
+        pass
+
+    def spy(*args):
+        seen.append(jax.config.jax_default_matmul_precision)
+        raise Traced  # nothing needs compiling to know the setting
+
+    monkeypatch.setattr(online, "episode_step", spy)
+    # A configuration of its own: its step program is traced here, not taken from another test's.
+    ctrl = online.OnlineController(KMFConfig(budget=24), plant.n_points, plant.n_joints, S=S,
+                                   matmul_precision=setting)
+    poses = np.tile(np.eye(1, 8), (plant.n_points, 1))
+    with pytest.raises(Traced):
+        ctrl.step(poses, poses)
+    assert seen == [traced]
+    assert jax.config.jax_default_matmul_precision is None
+    with pytest.raises(ValueError, match="matmul_precision must be 'highest' or 'default', got 'tf32'"):
+        online.OnlineController(CFG, plant.n_points, plant.n_joints, S=S, matmul_precision="tf32")
+
+
 def test_the_latency_benchmark_measures_full_work_steps():
     import sys
     from pathlib import Path

@@ -198,6 +198,15 @@ def _flags_in_subprocess(env_extra):
 
 
 def test_xla_flags_added_but_never_override_the_user():
+    """The CPU flags are added for the jaxlib versions that have them (0.10; a GPU machine's 0.11 has
+    neither, and there nothing is added), never over a flag the user set."""
+    from kmfjax import _xla_flags
+
+    assert _flags_in_subprocess({"KMFJAX_XLA_FLAGS": "0"}) == ""
+    if _xla_flags.jaxlib_version() not in _xla_flags.FLAG_VERSIONS:
+        assert _flags_in_subprocess({}) == ""
+        assert _flags_in_subprocess({"XLA_FLAGS": "--xla_dump_to=/tmp/x"}) == "--xla_dump_to=/tmp/x"
+        return
     assert _flags_in_subprocess({}) == (
         "--xla_cpu_use_fusion_emitters=false --xla_cpu_enable_concurrency_optimized_scheduler=false"
     )
@@ -205,7 +214,6 @@ def test_xla_flags_added_but_never_override_the_user():
     got = _flags_in_subprocess({"XLA_FLAGS": mine})
     assert got.startswith(mine) and "--xla_cpu_use_fusion_emitters=false" not in got
     assert "--xla_cpu_enable_concurrency_optimized_scheduler=false" in got
-    assert _flags_in_subprocess({"KMFJAX_XLA_FLAGS": "0"}) == ""
 
 
 def test_xla_flags_only_for_the_jaxlib_versions_that_have_them(monkeypatch):
