@@ -24,6 +24,7 @@ The workload is the robustness experiment's (``experiments/bench.py``: continuum
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import glob
 import gzip
@@ -108,8 +109,9 @@ def gpu_kernels(trace_dir: str) -> dict:
         else:
             e0 = max(e0, e)
     busy += e0 - s0
+    counts = collections.Counter(e.get("name", "") for e in events if e.get("ph") == "X" and e.get("pid") in gpu)
     return {"kernels": len(spans), "summed_s": sum(e - s for s, e in spans) * 1e-6, "busy_s": busy * 1e-6,
-            "span_s": (spans[-1][1] - spans[0][0]) * 1e-6}
+            "span_s": (spans[-1][1] - spans[0][0]) * 1e-6, "names": counts}
 
 
 def main(argv=None):
@@ -122,6 +124,8 @@ def main(argv=None):
     ap.add_argument("--grep", default="", help="only the origins that contain this")
     ap.add_argument("--profile", help="write a jax.profiler trace of one run here and read its kernels back")
     ap.add_argument("--no-ops", action="store_true", help="skip the operations table")
+    ap.add_argument("--hlo-out", help="write the optimised HLO (gzipped text) here")
+    ap.add_argument("--kernel-names", type=int, default=0, help="with --profile: the most frequent kernel names")
     ap.add_argument("--ops-only", action="store_true", help="only the operations table (nothing compiled)")
     args = ap.parse_args(argv)
     cfg, p, c, key = workload(args.overrides, args.batch)
@@ -143,6 +147,9 @@ def main(argv=None):
     compiled = lowered.compile()
     compile_s = time.perf_counter() - t0
     hlo = compiled.as_text() or ""
+    if args.hlo_out:
+        with gzip.open(args.hlo_out, "wt") as f:
+            f.write(hlo)
     instructions = len(re.findall(r"^\s+\S+ = ", hlo, flags=re.M))
     fusions = len(re.findall(r"^\s+\S+ = \S+ fusion\(", hlo, flags=re.M))
     # What a warm start pays besides its imports: the compiled executable read back (the compilation
@@ -178,7 +185,10 @@ def main(argv=None):
         with jax.profiler.trace(args.profile, create_perfetto_trace=True):
             jax.block_until_ready(compiled(*fargs))
         k = gpu_kernels(args.profile)
+        names = k.pop("names", collections.Counter())
         print("\n3. Profile of one run:", json.dumps(k))
+        for name, count in names.most_common(args.kernel_names):
+            print(f"  {count / T:>8.1f} per iteration  {name[:100]}")
         if k.get("kernels"):
             print(f"  kernels per scan iteration {k['kernels'] / T:.0f}; busy / span {k['busy_s'] / k['span_s']:.1%}; "
                   f"mean kernel {k['summed_s'] / k['kernels'] * 1e6:.1f} us")
