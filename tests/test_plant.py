@@ -255,8 +255,8 @@ def test_an_unobserved_start_actuated_by_zero_is_reset_bit_for_bit(c9, dtype):
         assert not np.any(np.asarray(before.data.site_xmat))  # nothing computed yet
 
 
-def test_unobserved_is_for_the_kinematic_plant_only(c9):
-    with pytest.raises(ValueError, match="kinematic plant"):
+def test_unobserved_is_for_the_kinematic_and_quasistatic_plants_only(c9):
+    with pytest.raises(ValueError, match="kinematic and quasistatic plants"):
         unobserved(make_plant(c9, PlantConfig(mode="dynamic")), np.zeros(9, np.float32))
 
 

@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 import kmfjax.dq as kd
 from kmfjax.sim import robots
-from kmfjax.sim.plant import (PlantConfig, actuate, make_plant, observe, poses_at, reset,
+from kmfjax.sim.plant import (PlantConfig, actuate, make_plant, observe, poses_at, reset, unobserved,
                               settled_jacobian)
 from kmfjax.sim.robots.robot import _measured_tendon_assignment, settle_host
 from kmfjax.sim.robots.tdcr import TDCRSpec, _angle, mjcf_from_tdcr, parse_tdcr
@@ -377,6 +377,22 @@ def test_mjx_matches_c_mujoco_float32(tdcr2, qs):
     P = np.asarray(observe(qs, results[-1][4]))
     want = np.asarray(kd.dq_from_mujoco(results[-1][2], results[-1][3]))
     np.testing.assert_allclose(np.asarray(kd.dq_canonical(P)), np.asarray(kd.dq_canonical(want)), atol=1e-5)
+
+
+def test_an_unobserved_start_settled_by_the_opening_step_is_reset_bit_for_bit(tdcr2, qs):
+    """The engine's opening iteration on the quasi-static plant: ``actuate(unobserved(q), 0, opening=True)``
+    settles for ``reset``'s budget and counts no unsettled step: it is ``reset(q)`` to the bit, clipping
+    included (so the episode program holds the settle's physics once)."""
+    rng = np.random.default_rng(3)
+    lo, hi = tdcr2.joint_range.T
+    for q in [tdcr2.home, *rng.uniform(lo - 0.1, hi + 0.1, (2, 6))]:  # some beyond the ranges
+        q = jnp.asarray(q, jnp.float32)
+        want, got = reset(qs, q), actuate(qs, unobserved(qs, q), jnp.zeros(6, jnp.float32), opening=True)
+        for name in ("qpos", "qvel", "site_xpos", "site_xmat"):
+            np.testing.assert_array_equal(np.asarray(getattr(got.data, name)), np.asarray(getattr(want.data, name)),
+                                          err_msg=name)
+        np.testing.assert_array_equal(np.asarray(got.command), np.asarray(want.command))
+        assert int(got.unsettled) == int(want.unsettled) == 0
 
 
 def test_actuate_counts_unsettled_steps(tdcr2, qs):

@@ -5,10 +5,11 @@
 - each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
   actuate]`` for a fixed number of iterations (``budget`` + the controller's
   ``extra_steps`` + 1, so the last command's result is still judged; on a
-  dynamic plant ``SETTLE_STEPS`` more); on the kinematic plant the scan opens
-  with one more iteration that only actuates by zero from an unobserved start
-  (``plant.unobserved``), so that the start pose comes from the loop's own
-  kinematics and the program holds MJX's kinematics once; every step goes through
+  dynamic plant ``SETTLE_STEPS`` more); on the kinematic and quasi-static plants
+  the scan opens with one more iteration that only actuates by zero from an
+  unobserved start (``plant.unobserved``), so that the start pose comes from the
+  loop's own kinematics (or settle) and the program holds MJX's kinematics (the
+  settle's physics step) once; every step goes through
   ``kmfjax.control.bookkeeping.episode_step``, so once the state's phase is
   ``DONE`` the engine freezes the controller state and sends zero commands
   (the step that says ``DONE`` sends none either); a kinematic plant is then
@@ -42,7 +43,7 @@ from kmfjax.engine import program_store
 from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
+from kmfjax.sim.plant import OPENING_MODES, Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
@@ -79,11 +80,11 @@ def episode_fn(config, trace: bool, change: bool = False):
         config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
         ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
-        # A kinematic plant starts unobserved and the scan opens with an extra iteration (-1) that
-        # actuates by zero, computing the start pose with the loop's own kinematics, and whose controller
-        # step is discarded: MJX's kinematics is then compiled once in the program, not twice (reset
-        # and actuate), a sixth of the program's operations. Other plants start from ``reset``.
-        lead = plant.mode == "kinematic"
+        # A kinematic or quasi-static plant starts unobserved and the scan opens with an extra iteration (-1)
+        # that actuates by zero, computing the start pose with the loop's own kinematics (or settle), and whose
+        # controller step is discarded: MJX's kinematics (the settle's physics step) is then compiled once in
+        # the program, not twice (reset and actuate). The other plants start from ``reset``.
+        lead = plant.mode in OPENING_MODES
         ps = unobserved(plant, task.start_q) if lead else reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
@@ -137,7 +138,7 @@ def episode_fn(config, trace: bool, change: bool = False):
             true_dist = dq_dist(true_obs.astype(want.dtype), want)
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
             moving = ((cs_new.status.phase != DONE) | settling) & ~fault
-            ps_next = actuate(pl, ps, b)
+            ps_next = actuate(pl, ps, b, first)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
             if tracking:  # the tracking error of every step, on the true poses

@@ -48,7 +48,7 @@ from kmfjax.dq import dq_from_mujoco
 from kmfjax.sim.robots import Robot
 from kmfjax.control.episode import check_choices
 
-__all__ = ["PlantConfig", "Plant", "PlantState", "make_plant", "reset", "unobserved", "observe", "actuate", "joint_positions",
+__all__ = ["OPENING_MODES", "PlantConfig", "Plant", "PlantState", "make_plant", "reset", "unobserved", "observe", "actuate", "joint_positions",
            "jacobian", "settled_jacobian", "poses_at"]
 
 
@@ -295,12 +295,18 @@ def reset(plant: Plant, q0=None) -> PlantState:
     return PlantState(data=data, command=q0, unsettled=_zero_count())
 
 
+#: The modes whose start pose the engine computes with an opening iteration (``unobserved``, then
+#: ``actuate(..., opening=True)``), so that its program holds the plant's kinematics or settle once.
+OPENING_MODES = ("kinematic", "quasistatic")
+
+
 @jax.jit
 def unobserved(plant: Plant, q0=None) -> PlantState:
-    """Kinematic mode: ``reset``'s state before its kinematics (site poses zeros); ``actuate(plant, state, 0)``
-    then gives ``reset(plant, q0)`` (the engine's opening iteration: its program holds MJX's kinematics once)."""
-    if plant.mode != "kinematic":
-        raise ValueError(f"unobserved is for the kinematic plant, not the {plant.mode!r} one")
+    """Kinematic and quasi-static modes: ``reset``'s state before its kinematics or its settle (fresh data,
+    site poses zeros); ``actuate(plant, state, 0, opening=True)`` then gives ``reset(plant, q0)`` (the engine's
+    opening iteration: its program holds MJX's kinematics, or the settle's physics step, once)."""
+    if plant.mode not in OPENING_MODES:
+        raise ValueError(f"unobserved is for the {' and '.join(OPENING_MODES)} plants, not the {plant.mode!r} one")
     data, q0 = _start(plant, q0)
     return PlantState(data=data, command=q0, unsettled=_zero_count())
 
@@ -313,11 +319,14 @@ def observe(plant: Plant, state: PlantState) -> jax.Array:
 
 
 @jax.jit
-def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
+def actuate(plant: Plant, state: PlantState, b: jax.Array, opening=False) -> PlantState:
     """Apply an increment ``b (m,)`` of joint-position commands (torque in pulse mode).
 
     Increments of joints that are not enabled are dropped; commands are
-    clipped to the joint ranges.
+    clipped to the joint ranges. ``opening`` (a bool, may be traced): the engine's opening iteration from
+    ``unobserved``; the quasi-static plant then settles for ``reset``'s longer budget (``HOME_FACTOR`` times
+    ``substeps`` steps) and does not count an unsettled step, so that the result is ``reset``'s. The
+    kinematic plant needs nothing more; the others ignore it.
     """
     b = jnp.asarray(b, state.command.dtype) * plant.enabled.astype(state.command.dtype)
     data = state.data
@@ -335,8 +344,10 @@ def actuate(plant: Plant, state: PlantState, b: jax.Array) -> PlantState:
     if plant.mode == "kinematic":
         return PlantState(data=_kinematics(plant, data, command), command=command, unsettled=state.unsettled)
     if plant.mode == "quasistatic":
-        data, settled = quasistatic.settle(plant.model, data, command, plant.substeps, plant.settle_tol)
-        return PlantState(data=data, command=command, unsettled=state.unsettled + (~settled).astype(jnp.int32))
+        opening = jnp.asarray(opening)
+        steps = jnp.where(opening, quasistatic.HOME_FACTOR * plant.substeps, plant.substeps)
+        data, settled = quasistatic.settle(plant.model, data, command, steps, plant.settle_tol)
+        return PlantState(data=data, command=command, unsettled=state.unsettled + (~settled & ~opening).astype(jnp.int32))
     data = data.replace(ctrl=command.astype(data.ctrl.dtype))
 
     data = jax.lax.fori_loop(0, plant.substeps, lambda _, d: mjx.step(plant.model, d), data)
