@@ -42,6 +42,7 @@ from jax.experimental import serialize_executable
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench import device_name, workload  # noqa: E402
 
+from kmfjax.control import regression  # noqa: E402
 from kmfjax.engine import op_count, program_store  # noqa: E402
 from kmfjax.engine.rollout import n_iterations, run_episodes  # noqa: E402
 
@@ -125,14 +126,22 @@ def main(argv=None):
     ap.add_argument("--profile", help="write a jax.profiler trace of one run here and read its kernels back")
     ap.add_argument("--no-ops", action="store_true", help="skip the operations table")
     ap.add_argument("--hlo-out", help="write the optimised HLO (gzipped text) here")
+    ap.add_argument("--unroll", default="", help="the solver's loops unrolled, e.g. fista=5,power=12 "
+                    "(kmfjax.control.regression.UNROLL; all=N for every loop)")
     ap.add_argument("--kernel-names", type=int, default=0, help="with --profile: the most frequent kernel names")
     ap.add_argument("--ops-only", action="store_true", help="only the operations table (nothing compiled)")
     args = ap.parse_args(argv)
+    for item in filter(None, args.unroll.split(",")):
+        loop, _, n = item.partition("=")
+        for name in (regression.UNROLL if loop == "all" else [loop]):
+            if name not in regression.UNROLL:
+                ap.error(f"--unroll: no loop {name!r}; the loops are {sorted(regression.UNROLL)}")
+            regression.UNROLL[name] = int(n)
     cfg, p, c, key = workload(args.overrides, args.batch)
     B = args.batch
     T = n_iterations(p.controller, c.plant.n_joints)
     print(f"device: {device_name()}; jax {jax.__version__}; batch {B}, {T} iterations per episode; "
-          f"overrides {args.overrides or 'none'}", flush=True)
+          f"overrides {args.overrides or 'none'}; unrolled {regression.UNROLL}", flush=True)
     fn, fargs = episode_program(p, c, key, B)
     if not args.no_ops:
         print("\n1. Operations by origin (jaxpr equations):\n" + op_table(fn, fargs, args.top, args.depth, args.grep), flush=True)
@@ -170,7 +179,11 @@ def main(argv=None):
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     run_s = float(np.median(times))
+    loops = op_count.launches(hlo)
+    scan = max(loops["loops"], key=lambda lp: lp["trips"] or 0, default={"kernels": 0, "inner_trips": 0})
     rows = [("StableHLO operations", stablehlo), ("optimised HLO instructions", instructions),
+            ("kernels per scan iteration (HLO count)", scan["kernels"]),
+            ("inner loop trips per scan iteration", scan["inner_trips"]),
             ("fusions (kernels)", fusions), ("XLA flops (loop bodies once)", f"{cost.get('flops', float('nan')):.3g}"),
             ("XLA bytes accessed (loop bodies once)", f"{cost.get('bytes accessed', float('nan')):.3g}"),
             ("trace + lower s", f"{lower_s:.2f}"), ("compile s", f"{compile_s:.2f}"),

@@ -28,7 +28,20 @@ def test_scans_count_their_length_and_origins_name_kmfjax_functions():
     assert not any(o.startswith("mjx") for o in static)
 
 
-def _episode_jaxpr(mode: str):
+def test_loop_trips_multiply_nested_loops_and_unrolled_ones_have_none():
+    def f(x, unroll):
+        def outer(c, _):
+            inner = jax.lax.scan(lambda d, _: (d * 1.5, None), c, None, length=6, unroll=unroll)[0]
+            return inner + 1.0, None
+        return jax.lax.scan(outer, x, None, length=5)[0]
+
+    x = np.float32(1.0)
+    assert op_count.loop_trips(jax.make_jaxpr(lambda x: f(x, 1))(x)) == (5, 6)  # 6 trips of the inner loop a step
+    assert op_count.loop_trips(jax.make_jaxpr(lambda x: f(x, 4))(x)) == (5, 2)  # 6 iterations in 2 trips
+    assert op_count.loop_trips(jax.make_jaxpr(lambda x: f(x, True))(x)) == (5, 0)  # no loop left
+
+
+def _episode_jaxpr(mode: str, jaxpr: bool = False):
     robot = robots.make("planar2")
     plant = make_plant(robot, PlantConfig(mode=mode))
     tasks = random_tasks(plant, jax.random.key(0), 2, -0.5, 0.5)
@@ -38,7 +51,8 @@ def _episode_jaxpr(mode: str):
              "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1)}
     fn = compiled_chunk(structure(cfg), False)
     S = np.asarray(oracle_assignment(robot, plant), np.float32)
-    return op_count.count(jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra), depth=4)[0]
+    program = jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra)
+    return program if jaxpr else op_count.count(program, depth=4)[0]
 
 
 def _mjx_under(static, function: str) -> int:
@@ -83,3 +97,13 @@ def test_the_line_search_evaluates_the_objective_once_per_step():
                  and "point_weights" not in o)
     weights = sum(v for o, v in static.items() if "point_weights" in o and "dists_sq" in o)
     assert weights > 0 and trials == pytest.approx(weights, rel=0.1)  # one evaluation each, not two for the trials
+
+
+def test_an_engine_step_launches_few_loop_trips():
+    """The platform-free proxy of a GPU's kernels per step: the trips of the loops inside one step of the
+    episode program (KMF's defaults). Each trip launches its body's kernels on a GPU. The solver's small
+    loops are unrolled (``regression.UNROLL``): 307 trips a step before (the power iteration, FISTA's 60
+    iterations four times, the line search), 73 now; a new loop in the step, or an unroll undone, shows here."""
+    length, trips = op_count.loop_trips(_episode_jaxpr("kinematic", jaxpr=True))
+    assert length == 12  # budget 10 + 1, and the opening iteration
+    assert trips <= 80, trips

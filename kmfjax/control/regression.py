@@ -133,6 +133,24 @@ class RegressionConfig:
             )
 
 
+#: How many trips of each of the solver's fixed loops one trip of the compiled loop holds (``lax.scan``'s
+#: ``unroll``; a number at or above the loop's length unrolls it whole). The arithmetic is the same (the
+#: same operations in the same order: the same bits on the CPU, ``experiments/same_results.py``); what
+#: changes is the program: every trip of a loop launches its body's kernels on a GPU (and pays the loop's
+#: own bookkeeping everywhere), and XLA fuses only within a trip, so fewer, fatter trips mean fewer kernels,
+#: at the price of a larger program to compile. Measured on the 2-core CPU (docs/benchmarks.md): the power
+#: iteration (12) and the line search's loop of two whole, FISTA four trips in one, cut the loop trips per
+#: engine step from 399 to 165 at the same compile time; unrolling the descent or the Gauss-Newton steps
+#: as well cost 5 to 14 s more compiling for few trips less.
+UNROLL = {"power": 12, "fista": 4, "line_search": 2, "gauss_newton": 1, "descent": 1, "robust": 1}
+
+
+def _scan(loop: str, body, init, xs=None, length=None):
+    """``jax.lax.scan`` of one of the solver's loops, unrolled as ``UNROLL[loop]`` says."""
+    n = int(length) if xs is None else int(jax.tree_util.tree_leaves(xs)[0].shape[0])
+    return jax.lax.scan(body, init, xs, length=length, unroll=max(1, min(int(UNROLL[loop]), n)))
+
+
 def _optimizer(config: RegressionConfig, iterations: int, learning_rate: float) -> optax.GradientTransformation:
     lr = optax.cosine_decay_schedule(learning_rate, iterations, alpha=config.lr_decay)
     if config.optimizer == "adam":
@@ -172,7 +190,7 @@ def box_qp(A: jnp.ndarray, c: jnp.ndarray, x0: jnp.ndarray, lo, hi, mask: jnp.nd
         v = A @ v
         return v / jnp.maximum(jnp.linalg.norm(v), jnp.finfo(A.dtype).tiny), None
 
-    v, _ = jax.lax.scan(power, jnp.ones((k,), A.dtype) / jnp.sqrt(k), None, length=12)
+    v, _ = _scan("power", power, jnp.ones((k,), A.dtype) / jnp.sqrt(k), None, length=12)
     L = 1.2 * jnp.maximum(v @ (A @ v), jnp.finfo(A.dtype).tiny)
 
     def body(carry, _):
@@ -186,7 +204,7 @@ def box_qp(A: jnp.ndarray, c: jnp.ndarray, x0: jnp.ndarray, lo, hi, mask: jnp.nd
 
     x0 = project(x0)
     one = jnp.ones((), A.dtype)
-    (_, _, _, best, _), _ = jax.lax.scan(body, (x0, x0, one, x0, value(x0)), None, length=iterations)
+    (_, _, _, best, _), _ = _scan("fista", body, (x0, x0, one, x0, value(x0)), None, length=iterations)
     return best
 
 
@@ -290,12 +308,13 @@ def _gauss_newton(D, Qs, weights, mask, w, config: RegressionConfig, irls: bool 
         # for it, the same numbers. (Measured: evaluating them as a batch of two (vmap), or reusing the
         # chosen point's distances for the next step's point weights, changes the rounding.)
         w_half = 0.5 * (w + w_new)
-        _, (f_new, f_half) = jax.lax.scan(lambda c, u: (c, total(dists_sq(u))), None, jnp.stack([w_new, w_half]))
+        _, (f_new, f_half) = _scan("line_search", lambda c, u: (c, total(dists_sq(u))), None, jnp.stack([w_new, w_half]))
         take_new, take_half = f_new <= jnp.minimum(f, f_half), f_half <= f
         w = jnp.where(take_new, w_new, jnp.where(take_half, w_half, w))
         return (w, jnp.where(take_new, f_new, jnp.where(take_half, f_half, f))), None
 
-    (w, _), _ = jax.lax.scan(step, (w, total(dists_sq(w))), None, length=config.gn_steps if steps is None else int(steps))
+    (w, _), _ = _scan("gauss_newton", step, (w, total(dists_sq(w))), None,
+                        length=config.gn_steps if steps is None else int(steps))
     return w
 
 
@@ -334,7 +353,7 @@ def _solve(objective, w0: jnp.ndarray, mask: jnp.ndarray, config: RegressionConf
     w0 = project(w0)
     inf = jnp.asarray(jnp.inf, dtype=w0.dtype)
     carry = (w0, opt.init(w0), w0, inf)
-    (w, _, best_w, best_f), _ = jax.lax.scan(body, carry, None, length=iterations)
+    (w, _, best_w, best_f), _ = _scan("descent", body, carry, None, length=iterations)
     f = objective(w)
     better = f < best_f
     return jnp.where(better, w, best_w)
@@ -485,7 +504,7 @@ def robust_weights(F: jnp.ndarray, A: jnp.ndarray, mask: jnp.ndarray, ridge: flo
         omega = jnp.where(r > d, d / jnp.maximum(r, jnp.finfo(dtype).tiny), 1.0) * mask
         return omega, None
 
-    omega, _ = jax.lax.scan(body, mask.astype(dtype), None, length=iterations)
+    omega, _ = _scan("robust", body, mask.astype(dtype), None, length=iterations)
     return omega
 
 

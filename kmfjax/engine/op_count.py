@@ -6,16 +6,23 @@ what runs grows with how often each runs. ``count(jaxpr)`` gives both: every equ
 as often as it runs in one call (``per_call``: a ``scan`` body counts its length times; a ``while`` body
 once, its trip count not being static). ``experiments/cost_analysis.py`` prints the tables;
 ``tests/test_op_count.py`` checks, for example, that an episode program holds MJX's kinematics once.
+
+``launches(hlo_text)`` reads a *compiled* program (``compiled.as_text()``, XLA's optimised HLO) instead: its
+while loops, their trip counts, and the kernels each trip launches (fusions, library calls, copies), nested
+loops multiplied out. On a GPU every such kernel of a loop body is launched on every trip, so "kernels per
+trip of the outermost loop" (the episode's scan) is what the profiler counts per step; the loop *trips*
+per step are the same on every platform, so a CPU can check them (``tests/test_op_count.py``).
 """
 
 from __future__ import annotations
 
 import collections
 import os
+import re
 
 import jax
 
-__all__ = ["origin", "count", "TRANSFORMS"]
+__all__ = ["origin", "count", "loop_trips", "launches", "TRANSFORMS"]
 
 _PKG = os.sep + "kmfjax" + os.sep
 _MJX = os.sep.join(["mujoco", "mjx"])
@@ -62,3 +69,105 @@ def count(jaxpr, depth: int = 2) -> tuple[collections.Counter, collections.Count
 
     walk(getattr(jaxpr, "jaxpr", jaxpr), 1)
     return static, per_call
+
+
+def _trips(eqn) -> int:
+    """The compiled loop's trips of a ``scan`` (its length over its ``unroll``, rounded up; 0 when unrolled
+    whole, as XLA then has no loop), or 1 for a ``while`` (its trip count is not static)."""
+    if eqn.primitive.name == "scan":
+        length, unroll = int(eqn.params["length"]), eqn.params.get("unroll", 1)
+        if unroll is True or (not isinstance(unroll, bool) and int(unroll) >= length):
+            return 0
+        return -(-length // max(int(unroll), 1))
+    return 1
+
+
+def loop_trips(jaxpr) -> tuple[int, int]:
+    """``(length, trips)`` of ``jaxpr``'s outermost loop (an episode program's scan over steps): its length
+    (trips, for a ``scan``) and the trips of the loops nested in one of its trips, multiplied out (a ``while``
+    counts one trip; an unrolled scan none, its body's loops as often as it is unrolled). The same on every
+    platform: what a GPU launches per step grows with it (``launches`` counts the kernels themselves)."""
+
+    def inner(j) -> int:
+        total = 0
+        for eqn in j.eqns:
+            subs = list(_subjaxprs(eqn))
+            if eqn.primitive.name in ("scan", "while"):
+                n = _trips(eqn)
+                per = sum(inner(s) for s in subs)
+                if n == 0:  # unrolled: the body's loops once per unrolled trip
+                    total += int(eqn.params["length"]) * per
+                else:
+                    total += n * (1 + per) if eqn.primitive.name == "scan" else 1 + per
+            elif eqn.primitive.name == "cond":  # under vmap both branches run; else one: the longer
+                total += max((inner(s) for s in subs), default=0)
+            else:
+                total += sum(inner(s) for s in subs)
+        return total
+
+    def outer(j):
+        for eqn in j.eqns:
+            subs = list(_subjaxprs(eqn))
+            if eqn.primitive.name in ("scan", "while"):
+                return int(eqn.params.get("length", 1)), sum(inner(s) for s in subs)
+            for s in subs:
+                found = outer(s)
+                if found is not None:
+                    return found
+        return None
+
+    found = outer(getattr(jaxpr, "jaxpr", jaxpr))
+    if found is None:
+        raise ValueError("the program has no loop")
+    return found
+
+
+_COMPUTATION = re.compile(r"^(ENTRY )?%?([\w.\-]+) ")
+_KERNEL = re.compile(r"\s(fusion|custom-call|copy|while)\(")
+
+
+def launches(hlo_text: str) -> dict:
+    """The loops of a compiled program's optimised HLO (``compiled.as_text()``).
+
+    Returns ``{"entry": kernels outside any loop, "loops": [...]}``, one entry per while loop of the entry
+    computation: ``{"trips": its trip count (None if XLA does not know it), "kernels": kernels one trip
+    launches, nested loops' included (their trips times their kernels), "inner_trips": the trips of the
+    loops nested in one trip}``. A kernel is a fusion, a library call (custom-call) or a copy; a loop's
+    condition is one more kernel a trip.
+    """
+    comps, cur, entry = {}, None, None
+    for line in hlo_text.splitlines():
+        if line and not line.startswith(" ") and line.rstrip().endswith("{"):
+            m = _COMPUTATION.match(line)
+            if m:
+                cur = m.group(2)
+                comps[cur] = []
+                entry = cur if m.group(1) else entry
+                continue
+        if cur is not None and line.startswith("  "):
+            comps[cur].append(line)
+
+    def walk(name):
+        kernels, trips, loops = 0, 0, []
+        for line in comps.get(name, ()):
+            m = _KERNEL.search(line)
+            if not m:
+                continue
+            if m.group(1) != "while":
+                kernels += 1
+                continue
+            body = re.search(r"body=%?([\w.\-]+)", line).group(1)
+            cond = re.search(r"condition=%?([\w.\-]+)", line).group(1)
+            n = re.search(r'known_trip_count"?:\{"n":"(\d+)"', line)
+            n = int(n.group(1)) if n else None
+            k_body, t_body, _ = walk(body)
+            k_cond, t_cond, _ = walk(cond)
+            loops.append({"trips": n, "kernels": k_body + k_cond + 1, "inner_trips": t_body + t_cond})
+            kernels += (n or 1) * (k_body + k_cond + 1)
+            trips += (n or 1) * (1 + t_body + t_cond)
+        return kernels, trips, loops
+
+    if entry is None:
+        raise ValueError("no ENTRY computation in this HLO text")
+    k, _, loops = walk(entry)
+    return {"entry": k - sum((lp["trips"] or 1) * lp["kernels"] for lp in loops), "loops": loops}
