@@ -144,6 +144,21 @@ def test_multirun_load_has_the_swept_parameters(sweep_run):
         results.load(sweep_run / "nothing-here")
 
 
+def test_each_job_says_how_many_programs_it_compiled_and_a_repeat_compiles_none(sweep_run):
+    """``summary.json``'s ``programs``: the programs a job compiled and read back. The sweep runs in one
+    process, after the robustness run of the same size: a job whose shapes an earlier job had (the same
+    arrangement; ``task.q_range`` is data) compiles no episode program again."""
+    import json
+
+    jobs = [json.loads(f.read_text()) for f in sorted(sweep_run.glob("*/summary.json"))]
+    assert len(jobs) == 4
+    for s in jobs:
+        assert set(s["programs"]) == {"compiled", "from_cache", "stored_not_traced"}
+        assert all(isinstance(v, int) and v >= 0 for v in s["programs"].values())
+    # Hydra's order: arrangement outermost, so jobs 1 and 3 repeat the shapes of jobs 0 and 2.
+    assert jobs[1]["programs"]["compiled"] == 0 and jobs[3]["programs"]["compiled"] == 0, [s["programs"] for s in jobs]
+
+
 def test_cli_console_script_respects_run_dir(tmp_path, runs_root, paper_runs):
     exe = Path(sys.executable).with_name("kmfjax")
     assert exe.is_file(), "the kmfjax console script is not installed"

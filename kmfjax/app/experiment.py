@@ -168,7 +168,7 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
             log.info("%s: already complete in %s (manifest.json); nothing to run", p.experiment, out)
             return json.loads((out / "summary.json").read_text())
         store.forget()
-    compiled_before = compile_time.totals()
+    compiled_before, stored_before = compile_time.totals(), program_store.stats["hit"]
     if on_start is not None:
         on_start()
     (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(dict(p.config))))
@@ -218,8 +218,14 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
     atomic_write(out / "episodes.parquet", lambda f: ep.to_parquet(f, index=False))
     if p.engine.trace:
         store.combine_steps(out / "steps.parquet")
+    spent = compile_time.totals() - compiled_before
     summary = report.summary(p, ep, [store.cell_wall(cell.index) for cell in p.cells],
-                             run_s=time.perf_counter() - t0, compile_s=(compile_time.totals() - compiled_before).preparing_s)
+                             run_s=time.perf_counter() - t0, compile_s=spent.preparing_s)
+    # How many programs this run compiled and how many it read back (a sweep's later jobs should compile none).
+    summary["programs"] = {"compiled": spent.compiled, "from_cache": spent.cached,
+                           "stored_not_traced": program_store.stats["hit"] - stored_before}
+    log.info("programs: %d compiled, %d read back from the compilation cache (%d of them stored episode or target "
+             "programs, not traced)", spent.compiled, spent.cached, summary["programs"]["stored_not_traced"])
     computed = sum(r["attempt"] == store.attempt for r in store.records.values())
     summary["chunks"] = {"total": len(store.plan), "computed": computed, "from_earlier_attempts": len(store.plan) - computed}
     if p.paper is not None:
