@@ -13,15 +13,23 @@ import os
 import shutil
 import tempfile
 
-# A persistent XLA compilation cache for this session, shared with the
-# subprocesses the tests start (the CLI, notebook kernels): they compile the
-# same episode functions as the in-process runs. Fresh per session, so each
-# run of the suite still compiles everything once. An existing
-# JAX_COMPILATION_CACHE_DIR is respected.
+# A persistent XLA compilation cache in the checkout (``.cache/tests/xla``, ignored by git), shared with the
+# subprocesses the tests start (the CLI, notebook kernels: they compile the same episode programs as the
+# in-process runs) and kept between runs of the suite: a second run reads back what the first compiled. Its
+# keys hold the program itself, the versions and the flags, so a change to the code is a new entry, never a
+# stale one; the program store (``<cache>/programs``, used by experiment runs) keys its entries by a hash of
+# the source as well. JAX keeps at most ``JAX_COMPILATION_CACHE_MAX_SIZE`` bytes (the oldest read go first).
+# ``KMFJAX_TEST_CACHE=fresh`` uses a new, empty folder for this run (removed at its end), as CI would see a
+# clean clone; an existing ``JAX_COMPILATION_CACHE_DIR`` is respected.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-    _cache = tempfile.mkdtemp(prefix="kmfjax-test-xla-cache-")
+    if os.environ.get("KMFJAX_TEST_CACHE", "").strip().lower() == "fresh":
+        _cache = tempfile.mkdtemp(prefix="kmfjax-test-xla-cache-")
+        atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    else:
+        _cache = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "tests", "xla")
+        os.makedirs(_cache, exist_ok=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
-    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(4 << 30))
 
 # On a GPU machine every pytest-xdist worker (one per core, -n auto) and every subprocess a test starts
 # shares the card: JAX's default of taking 75% of its memory when it starts would leave the second
