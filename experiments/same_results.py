@@ -2,7 +2,8 @@
 
 Runs a fixed set of small runs (every experiment file, every built-in controller and controller
 variant, the scenarios that take other code paths: tracker noise, dropouts, a dynamic plant, a
-mid-episode change with a memory reset, float64), all traced, into ``OUT/<name>``; then compares
+mid-episode change with a memory reset, float64, a tendon-driven continuum robot on the quasi-static
+plant, a tracking episode), all traced, into ``OUT/<name>``; then compares
 two such folders table by table (``episodes.parquet`` and ``steps.parquet``, every column but the
 timings) and prints one row per run::
 
@@ -51,6 +52,9 @@ RUNS = {
                          "scenario.reset_memory=true"],
     "broyden_change": ["experiment=compare", "controller=broyden", "scenario=link_change_mid", "scenario.change_step=10"],
     "kmf_float64": ["experiment=robustness", "engine.dtype=float64"],
+    "kmf_tdcr2": ["experiment=continuum", "controller=kmf", "robot=tdcr2", "scenario=nominal"],
+    "broyden_tdcr2": ["experiment=continuum", "controller=broyden", "robot=tdcr2", "scenario=nominal"],
+    "kmf_circle": ["experiment=tracking", "controller=kmf", "task=circle", "scenario=nominal"],
 }
 
 #: Columns that hold times (they differ between any two runs).

@@ -7,6 +7,10 @@
 # F compile and run time under XLA GPU flags (no autotuning; while loops in command buffers, i.e. CUDA graphs)
 # T the default suite on the GPU (-x, first failure kept)   C the same suite with JAX_PLATFORMS=cpu
 # X the main job with engine.matmul_precision=default (TF32 products) beside S's float32 ones (run S first)
+# U the episode program with the solver's loops unrolled in several ways (UNROLL_VARIANTS; a tree with
+#   cost_analysis.py --unroll): kernels per scan iteration (HLO count and profile), compile and run times
+# Q the statistics jobs (same_statistics.py run, STATS_JOBS, default robustness, 1,000 test targets) per tree
+#   into /tmp/stats_<tree>; then: python3 experiments/same_statistics.py compare /tmp/stats_base /tmp/stats_new
 # Each part writes $OUT/<tree>_<part>.txt; SUITE_S (default 240) bounds each suite run.
 set -u
 OUT=${OUT:-/tmp/speed_gpu}
@@ -55,6 +59,14 @@ for part in ${@:-S W B P T C}; do
              echo "--- XLA_FLAGS='$flags'"
              XLA_FLAGS="$flags" timeout 150 python3 experiments/cost_analysis.py --batch 16384 --no-ops 2>&1 | filter | tail -14
            done ;;
+        U) for v in ${UNROLL_VARIANTS:-none}; do
+             [ "$v" = none ] && v=""
+             echo "--- unroll '$v'"
+             timeout 200 python3 experiments/cost_analysis.py --batch 16384 --no-ops --repeats 3 --unroll "$v" \
+               --profile /tmp/profile_${name}_u 2>&1 | filter | grep -E "unrolled|HLO|kernels|trips|compile s|run s|episodes/s|success|busy"
+           done ;;
+        Q) HOME=/tmp/home_$name timeout 400 python3 experiments/same_statistics.py run /tmp/stats_$name \
+             --only ${STATS_JOBS:-robustness} 2>&1 | filter | tail -3 ;;
         T) timeout "$SUITE_S" python3 -m pytest -x -p no:cacheprovider 2>&1 | filter | tail -150 ;;
         C) JAX_PLATFORMS=cpu timeout "$SUITE_S" python3 -m pytest -x -p no:cacheprovider 2>&1 | filter | tail -60 ;;
       esac
