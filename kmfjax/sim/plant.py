@@ -30,6 +30,9 @@ the others are dropped (docs/design.md section 4).
 ``Plant`` and ``PlantState`` are pytrees: ``jax.vmap`` over a batch of states
 runs a batch of episodes, and the MJX model itself can be batched (per-episode
 robot variants) by vmapping over ``Plant`` too.
+
+Longer than 400 lines: the four modes still share ``reset``, ``actuate`` and their helpers here; each mode
+is to become a module of its own behind one protocol.
 """
 
 from __future__ import annotations
@@ -295,16 +298,15 @@ def reset(plant: Plant, q0=None) -> PlantState:
     return PlantState(data=data, command=q0, unsettled=_zero_count())
 
 
-#: The modes whose start pose the engine computes with an opening iteration (``unobserved``, then
-#: ``actuate(..., opening=True)``), so that its program holds the plant's kinematics or settle once.
+#: The modes whose start pose the engine computes in an opening iteration (``unobserved``, then ``actuate``).
 OPENING_MODES = ("kinematic", "quasistatic")
 
 
 @jax.jit
 def unobserved(plant: Plant, q0=None) -> PlantState:
-    """Kinematic and quasi-static modes: ``reset``'s state before its kinematics or its settle (fresh data,
-    site poses zeros); ``actuate(plant, state, 0, opening=True)`` then gives ``reset(plant, q0)`` (the engine's
-    opening iteration: its program holds MJX's kinematics, or the settle's physics step, once)."""
+    """``reset``'s state before its kinematics or settle (site poses zeros; kinematic and quasi-static modes):
+    ``actuate(plant, state, 0, opening=True)`` is then ``reset(plant, q0)``, so the engine's program holds
+    MJX's kinematics (or the settle's step) once."""
     if plant.mode not in OPENING_MODES:
         raise ValueError(f"unobserved is for the {' and '.join(OPENING_MODES)} plants, not the {plant.mode!r} one")
     data, q0 = _start(plant, q0)
@@ -323,10 +325,8 @@ def actuate(plant: Plant, state: PlantState, b: jax.Array, opening=False) -> Pla
     """Apply an increment ``b (m,)`` of joint-position commands (torque in pulse mode).
 
     Increments of joints that are not enabled are dropped; commands are
-    clipped to the joint ranges. ``opening`` (a bool, may be traced): the engine's opening iteration from
-    ``unobserved``; the quasi-static plant then settles for ``reset``'s longer budget (``HOME_FACTOR`` times
-    ``substeps`` steps) and does not count an unsettled step, so that the result is ``reset``'s. The
-    kinematic plant needs nothing more; the others ignore it.
+    clipped to the joint ranges. ``opening`` (bool, may be traced): the engine's opening iteration from
+    ``unobserved``: a quasi-static settle then has ``reset``'s budget and counts no unsettled step.
     """
     b = jnp.asarray(b, state.command.dtype) * plant.enabled.astype(state.command.dtype)
     data = state.data
