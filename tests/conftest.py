@@ -18,9 +18,28 @@ import tempfile
 # in-process runs) and kept between runs of the suite: a second run reads back what the first compiled. Its
 # keys hold the program itself, the versions and the flags, so a change to the code is a new entry, never a
 # stale one; the program store (``<cache>/programs``, used by experiment runs) keys its entries by a hash of
-# the source as well. JAX keeps at most ``JAX_COMPILATION_CACHE_MAX_SIZE`` bytes (the oldest read go first).
-# ``KMFJAX_TEST_CACHE=fresh`` uses a new, empty folder for this run (removed at its end), as CI would see a
-# clean clone; an existing ``JAX_COMPILATION_CACHE_DIR`` is respected.
+# the source as well. Entries not read for CACHE_DAYS days go at the start of a run, and the oldest while the
+# folder holds more than CACHE_BYTES. (JAX's own size limit, ``jax_compilation_cache_max_size``, needs the
+# ``filelock`` package, and without it every read of the cache failed.) ``KMFJAX_TEST_CACHE=fresh`` uses a
+# new, empty folder for this run (removed at its end), as CI sees a clean clone; an existing
+# ``JAX_COMPILATION_CACHE_DIR`` is respected.
+CACHE_DAYS, CACHE_BYTES = 14, 4 << 30
+
+
+def _prune(folder: str) -> None:
+    import time
+
+    now = time.time()
+    entries = sorted((e for e in os.scandir(folder) if e.is_file()), key=lambda e: e.stat().st_atime)
+    total = sum(e.stat().st_size for e in entries)
+    for e in entries:  # the least recently read first
+        if now - e.stat().st_atime <= CACHE_DAYS * 86400 and total <= CACHE_BYTES:
+            break
+        total -= e.stat().st_size
+        with contextlib.suppress(OSError):
+            os.remove(e.path)
+
+
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     if os.environ.get("KMFJAX_TEST_CACHE", "").strip().lower() == "fresh":
         _cache = tempfile.mkdtemp(prefix="kmfjax-test-xla-cache-")
@@ -28,8 +47,9 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     else:
         _cache = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "tests", "xla")
         os.makedirs(_cache, exist_ok=True)
+        if "PYTEST_XDIST_WORKER" not in os.environ:  # once a run, before any worker starts
+            _prune(_cache)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
-    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(4 << 30))
 
 # On a GPU machine every pytest-xdist worker (one per core, -n auto) and every subprocess a test starts
 # shares the card: JAX's default of taking 75% of its memory when it starts would leave the second
