@@ -10,6 +10,7 @@ timings) and prints one row per run::
     python experiments/same_results.py run OUT_BEFORE        # on the tree before the change
     python experiments/same_results.py run OUT_AFTER         # on the tree after it
     python experiments/same_results.py compare OUT_BEFORE OUT_AFTER
+    python experiments/same_results.py run OUT --set budget=25 episodes=5 engine.chunk_size=8   # other sizes
 
 It uses only the top-level API (``kmfjax.compose``, ``kmfjax.run_experiment``), so the same script
 runs on both trees. ``--only NAME,...`` runs a subset. Exit status 1 when a compared run differs.
@@ -61,14 +62,14 @@ RUNS = {
 TIMING = ("wall_s", "chunk_wall_s", "compile_s")
 
 
-def run(out: Path, only=None) -> None:
+def run(out: Path, only=None, extra=()) -> None:
     import kmfjax
 
     out.mkdir(parents=True, exist_ok=True)
     names = [n for n in RUNS if not only or n in only]
     for i, name in enumerate(names, 1):
         t0 = time.perf_counter()
-        cfg = kmfjax.compose([*RUNS[name], *SMALL])
+        cfg = kmfjax.compose([*RUNS[name], *SMALL, *extra])
         kmfjax.run_experiment(cfg, out / name)
         print(f"[{i}/{len(names)}] {name}: {time.perf_counter() - t0:.0f} s", flush=True)
 
@@ -128,6 +129,9 @@ def main(argv=None) -> int:
     r = sub.add_parser("run", help="run the fixed set into OUT")
     r.add_argument("out", type=Path)
     r.add_argument("--only", default="", help="comma-separated run names (default: all)")
+    r.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="overrides after the small size, e.g. budget=25 episodes=5 engine.chunk_size=8 (a budget "
+                        "and a batch that run in a larger bucket)")
     c = sub.add_parser("compare", help="compare two folders written by `run`")
     c.add_argument("before", type=Path)
     c.add_argument("after", type=Path)
@@ -137,7 +141,7 @@ def main(argv=None) -> int:
         unknown = sorted(set(only) - set(RUNS))
         if unknown:
             p.error(f"unknown run(s) {unknown}; known: {', '.join(RUNS)}")
-        run(a.out, only)
+        run(a.out, only, a.set)
         return 0
     return compare(a.before, a.after)
 

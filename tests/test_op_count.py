@@ -48,7 +48,8 @@ def _episode_jaxpr(mode: str, jaxpr: bool = False):
     cfg = KMFConfig(budget=10)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(np.arange(2))
     extra = {"numbers": {k: np.asarray(v, np.float32) for k, v in numbers(cfg).items()},
-             "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1)}
+             "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1),
+             "budget": None}
     fn = compiled_chunk(structure(cfg), False)
     S = np.asarray(oracle_assignment(robot, plant), np.float32)
     program = jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra)

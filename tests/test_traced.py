@@ -12,10 +12,12 @@ import pytest
 from kmfjax.sim import robots
 from kmfjax.control.baselines import BroydenConfig
 from kmfjax.control.kmf import KMFConfig
-from kmfjax.engine.rollout import EngineConfig, compiled_chunk, episode_fn, oracle_assignment, run_episodes
-from kmfjax.sim.plant import make_plant
+from kmfjax.engine.rollout import (SETTLE_STEPS, EngineConfig, compiled_chunk, episode_fn, n_iterations, oracle_assignment,
+                                   program_config, run_episodes)
+from kmfjax.sim.plant import PlantConfig, make_plant
 from kmfjax.control.regression import RegressionConfig
 from kmfjax.sim.targets import random_tasks
+from kmfjax.engine import program_store
 from kmfjax.engine.traced import TRACED, numbers, structure, with_numbers
 
 CFG = KMFConfig(budget=25)
@@ -59,15 +61,16 @@ def planar():
 def test_a_sweep_of_sigma_and_one_of_tau_compile_once(planar):
     plant, tasks, S = planar
     engine = EngineConfig(chunk_size=4)
-    fn = compiled_chunk(structure(CFG), False, False, False)
+    fn = compiled_chunk(program_config(CFG, engine), False, False, False)
     misses, before = compiled_chunk.cache_info().misses, fn._cache_size()
     out = {}
-    for sigma in (0.01, 0.02, 0.03, 0.04):
-        out[("sigma", sigma)] = run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma), jax.random.key(0),
+    with program_store.using(None):  # the engine's own jitted program (the suite's store would serve it)
+        for sigma in (0.01, 0.02, 0.03, 0.04):
+            out[("sigma", sigma)] = run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma),
+                                                 jax.random.key(0), S=S, engine=engine)
+        for tau in (0.01, 0.02, 0.03, 0.05):
+            out[("tau", tau)] = run_episodes(plant, tasks, dataclasses.replace(CFG, tau=tau), jax.random.key(0),
                                              S=S, engine=engine)
-    for tau in (0.01, 0.02, 0.03, 0.05):
-        out[("tau", tau)] = run_episodes(plant, tasks, dataclasses.replace(CFG, tau=tau), jax.random.key(0), S=S,
-                                         engine=engine)
     assert compiled_chunk.cache_info().misses == misses  # the one structure's program, from the cache
     assert fn._cache_size() - before <= 1  # traced once (0 where an earlier test of this worker did)
     # The numbers do act: a looser sigma stops sooner, another tau explores differently.
@@ -93,10 +96,9 @@ def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(pl
     np.testing.assert_array_equal(traced["final_q"], ref["final_q"])
 
 
-def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeypatch):
-    """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against).
-    The engine's program requests are recorded (nothing is compiled): two sigmas ask for two programs as
-    constants, for one as data."""
+def _programs_asked(planar, monkeypatch, configs, traced: bool) -> list:
+    """The static keys of the programs that ``run_episodes`` asks for, one per config in ``configs`` (recorded,
+    nothing compiled)."""
     from kmfjax.engine import rollout as eng
 
     plant, tasks, S = planar
@@ -110,11 +112,48 @@ def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeyp
         raise Asked
 
     monkeypatch.setattr(eng, "compiled_chunk", record)
-    for traced in (False, True):
-        for sigma in (0.011, 0.012):
-            with pytest.raises(Asked):
-                run_episodes(plant, tasks, dataclasses.replace(CFG, sigma=sigma), jax.random.key(0), S=S,
-                             engine=EngineConfig(chunk_size=4, traced_numbers=traced))
-    const, data = asked[:2], asked[2:]
+    for cfg in configs:
+        with pytest.raises(Asked):
+            run_episodes(plant, tasks, cfg, jax.random.key(0), S=S,
+                         engine=EngineConfig(chunk_size=4, traced_numbers=traced))
+    return asked
+
+
+def test_numbers_compiled_in_as_constants_compile_once_per_value(planar, monkeypatch):
+    """``engine.traced_numbers=false``: the earlier behaviour, one program per value (kept to measure against).
+    Two sigmas ask for two programs as constants, for one as data."""
+    cfgs = [dataclasses.replace(CFG, sigma=sigma) for sigma in (0.011, 0.012)]
+    const = _programs_asked(planar, monkeypatch, cfgs, traced=False)
+    data = _programs_asked(planar, monkeypatch, cfgs, traced=True)
     assert const[0] != const[1] and const[0].sigma == 0.011  # a program per value, sigma compiled in
     assert data[0] == data[1] and data[0].sigma is TRACED
+
+
+def test_budgets_of_one_bucket_ask_for_one_program(planar, monkeypatch):
+    """The budget is data too: 21, 25 and 30 (bucket 30) ask for one program, compiled for 30; 31 for another
+    (bucket 40); with ``traced_numbers=False`` each budget is its own program, as before."""
+    cfgs = [dataclasses.replace(CFG, budget=budget) for budget in (21, 25, 30, 31)]
+    data = _programs_asked(planar, monkeypatch, cfgs, traced=True)
+    const = _programs_asked(planar, monkeypatch, cfgs, traced=False)
+    assert data[0] == data[1] == data[2] and data[0].budget == 30 and data[3].budget == 40
+    assert [c.budget for c in const] == [21, 25, 30, 31]
+
+
+def test_a_budget_below_its_bucket_gives_the_episodes_of_its_own_scan():
+    """Budget 12 runs in the scan of its bucket (20) and gives, bit for bit, the episodes of a program
+    compiled for 12: on a dynamic plant (its servos settle after the scan, so the iterations past the budget's
+    own scan must not move it), traces cut to the budget's own length; and a batch of 3 runs as its bucket."""
+    robot = robots.make("planar2")
+    plant = make_plant(robot, PlantConfig(mode="dynamic"))
+    tasks = random_tasks(plant, jax.random.key(5), 3, -0.6, 0.6)
+    S = oracle_assignment(robot, plant)
+    cfg = dataclasses.replace(CFG, budget=12)
+    runs = [run_episodes(plant, tasks, cfg, jax.random.key(2), S=S,
+                         engine=EngineConfig(chunk_size=4, trace=True, traced_numbers=traced)) for traced in (True, False)]
+    flat = [dict(zip(*zip(*jax.tree_util.tree_flatten_with_path(r)[0]))) for r in runs]
+    assert flat[0].keys() == flat[1].keys()
+    for k in flat[1]:
+        if "wall_s" not in jax.tree_util.keystr(k):
+            np.testing.assert_array_equal(flat[0][k], flat[1][k], err_msg=jax.tree_util.keystr(k))
+    assert runs[0]["trace"]["b"].shape[:2] == (3, n_iterations(cfg, plant.n_joints) + SETTLE_STEPS)
+    assert (runs[0]["steps"] <= 12).all()

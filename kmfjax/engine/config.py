@@ -1,4 +1,6 @@
-"""How episodes are run (``EngineConfig``) and how many frames an episode's scan has (``n_iterations``).
+"""How episodes are run (``EngineConfig``), how many frames an episode's scan has (``n_iterations``) and the
+buckets that budgets and batches are rounded up to, so that nearby ones share a compiled program
+(``budget_bucket``, ``chunk_bucket``).
 
 ``kmfjax.engine.rollout`` re-exports both (its users import them from there).
 """
@@ -12,14 +14,15 @@ from kmfjax.control.episode import check_choices
 from kmfjax.control.registry import build
 from kmfjax.sim.tracker import check_tracker
 
-__all__ = ["EngineConfig", "n_iterations"]
+__all__ = ["EngineConfig", "n_iterations", "budget_bucket", "chunk_bucket", "BUDGET_BUCKETS"]
 
 
 @dataclasses.dataclass(frozen=True)
 class EngineConfig:
     """How episodes are run.
 
-    ``chunk_size``: episodes per compiled call; ``trace``: keep per-step
+    ``chunk_size``: episodes per compiled call (a smaller batch runs as the chunk of ``chunk_bucket``, padded);
+    ``trace``: keep per-step
     arrays; ``noise_pos`` (m) and ``noise_rot`` (rad): standard deviations of
     the Gaussian tracker noise added to every observed control-point position
     (per axis) and orientation (a random rotation vector per point);
@@ -82,3 +85,28 @@ def n_iterations(config, m: int) -> int:
     """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
     discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
     return int(config.budget) + int(build(config).extra_steps(m)) + 1
+
+
+#: The budgets a scan is compiled for when the budget is data (``EngineConfig.traced_numbers``): a budget runs
+#: as the first of these at least as large (beyond the last, the next multiple of 500). The paper's budgets
+#: (150, 300) and the experiments' (40, 250) are buckets themselves, so their runs do no extra iterations.
+BUDGET_BUCKETS = (10, 20, 30, 40, 50, 75, 100, 150, 200, 250, 300, 400, 500, 750, 1000)
+
+
+def budget_bucket(budget: int) -> int:
+    """The budget a scan of ``budget`` steps is compiled for: ``BUDGET_BUCKETS``' first ``>= budget``, or the
+    next multiple of 500 beyond them. The iterations past the budget's own scan change nothing."""
+    budget = int(budget)
+    for b in BUDGET_BUCKETS:
+        if b >= budget:
+            return b
+    return -(-budget // 500) * 500
+
+
+def chunk_bucket(episodes: int) -> int:
+    """The batch that ``episodes`` (fewer than a chunk) run as: the first of 2, 3, 4, 6, 8, 12, 16, 24, ...
+    (powers of two and 1.5 times them) at least as large, the rest padded: at most a third of it is padding,
+    and batches of one bucket share a program. Episodes do not depend on the batch they run in."""
+    episodes = max(int(episodes), 2)
+    p = 1 << (episodes - 1).bit_length()  # the power of two >= episodes
+    return 3 * p // 4 if p >= 4 and 3 * p // 4 >= episodes else p

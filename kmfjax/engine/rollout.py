@@ -31,6 +31,7 @@ by the engine for traces only.
 from __future__ import annotations
 
 import concurrent.futures
+import copy
 import dataclasses
 import functools
 import time
@@ -49,11 +50,11 @@ from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, st
 from kmfjax.control.registry import build, spec_of
 from kmfjax.engine.traced import numbers, structure, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
-from kmfjax.engine.config import EngineConfig, n_iterations  # noqa: F401  (part of this module's API)
+from kmfjax.engine.config import EngineConfig, budget_bucket, chunk_bucket, n_iterations  # noqa: F401  (part of this module's API)
 from kmfjax.sim.targets import Task
 from kmfjax.sim.tracker import dropouts, noisy
 
-__all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "episode_devices", "oracle_assignment", "stack_plants",
+__all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "program_config", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
 
 
@@ -72,12 +73,19 @@ def episode_fn(config, trace: bool, change: bool = False):
     ``numerical`` (a missing tracker frame does not).
 
     ``config`` may be a ``kmfjax.engine.traced.structure``: its float settings then come from
-    ``extra["numbers"]`` (path -> array), so one compiled program serves every value of them.
+    ``extra["numbers"]`` (path -> array), so one compiled program serves every value of them. With
+    ``extra["budget"]`` (an int), ``config.budget`` is the scan's bucket (``budget_bucket``) and the budget
+    itself is that number: from the scan iteration where the budget's own scan would have ended on, nothing
+    changes (the controller's state is held, no command is sent, the plant is not advanced), so the results
+    are those of a scan of the budget's own length, and ``run_episodes`` cuts the traces to it.
     """
     static = config
 
     def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
         config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
+        bucketed = extra.get("budget") is not None
+        if bucketed:
+            config = _with_budget(config, extra["budget"])
         ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
         # A kinematic or quasi-static plant starts unobserved and the scan opens with an extra iteration (-1)
@@ -115,9 +123,14 @@ def episode_fn(config, trace: bool, change: bool = False):
             last = task.path.shape[0] - 1
             return (task.path[jnp.minimum(i + extra["lookahead"], last)], task.path[jnp.minimum(i, last)])
 
+        T = scan_length(static, m, tracking, settling)  # the compiled scan (the bucket's, where budgets are data)
+        # The scan of this episode's own budget: the iterations from it on change nothing.
+        T_own = T - static.budget + extra["budget"] if bucketed else T
+
         def body(carry, i):
             ps, cs, left, fault, at_stop = carry
             first = (i < 0) if lead else jnp.asarray(False)  # the opening iteration: it only computes the start pose
+            past = (i >= T_own) if bucketed else jnp.asarray(False)  # beyond the budget's own scan
             pl = plant_at(i)
             if change and ctrl.on_change is not None:
                 cs = ctrl.on_change(cs, extra["reset_memory"] & (i == extra["change_step"]))
@@ -132,12 +145,12 @@ def episode_fn(config, trace: bool, change: bool = False):
             cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
             # iteration keeps the controller's state and sends nothing.
-            hold = fault | first
+            hold = fault | first | past
             cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(hold, a, c), cs, cs_new)
             b = jnp.where(hold, jnp.zeros_like(b), b)
             true_dist = dq_dist(true_obs.astype(want.dtype), want)
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
-            moving = ((cs_new.status.phase != DONE) | settling) & ~fault
+            moving = ((cs_new.status.phase != DONE) | settling) & ~fault & ~past
             ps_next = actuate(pl, ps, b, first)
             ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
             out = {}
@@ -154,7 +167,6 @@ def episode_fn(config, trace: bool, change: bool = False):
                     out["target"], out["pose"] = want, true_obs.astype(want.dtype)
             return (ps, cs_new, left, fault, at_stop), out
 
-        T = config.budget + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
         left0 = jnp.zeros((n,), jnp.int32)
         at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
         (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
@@ -163,7 +175,7 @@ def episode_fn(config, trace: bool, change: bool = False):
             tr = jax.tree_util.tree_map(lambda x: x[1:], tr)
         # The true distances of every point to its target (no tracker noise), on the robot
         # as it is at the end.
-        final = dq_dist(observe(plant_at(T), ps).astype(task.targets.dtype), goal(T)[1])
+        final = dq_dist(observe(plant_at(T_own), ps).astype(task.targets.dtype), goal(T_own)[1])
         truly = jnp.all(final < config.sigma)
         st = cs.status
         reason = jnp.where(st.phase == DONE, st.reason, REASON_BUDGET)
@@ -198,6 +210,29 @@ def episode_fn(config, trace: bool, change: bool = False):
     return run
 
 
+def _with_budget(config, budget):
+    """A copy of ``config`` with ``budget`` (a static bucket, or the traced budget inside the program); the copy
+    bypasses ``__post_init__``, as ``kmfjax.engine.traced`` does."""
+    new = copy.copy(config)
+    object.__setattr__(new, "budget", budget)
+    return new
+
+
+def program_config(config, engine: EngineConfig):
+    """The static configuration the episode program of ``config`` is compiled for (``compiled_chunk``'s key):
+    with ``engine.traced_numbers``, its ``structure`` (the float settings are data) with the budget's bucket
+    for its budget (the budget is data too: budgets of one bucket share the program); else ``config``."""
+    if not engine.traced_numbers:
+        return config
+    return _with_budget(structure(config), budget_bucket(config.budget))
+
+
+def scan_length(config, m: int, tracking: bool, settling: bool) -> int:
+    """The scan iterations of an episode of ``config`` (past the opening one): ``budget + 1`` frames for a
+    tracking task, else ``n_iterations`` and, on a dynamic plant, ``SETTLE_STEPS`` more."""
+    return int(config.budget) + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
+
+
 #: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
 #: success is judged on has settled: every scenario's servos stay within 5% of a step command after
 #: at most 23 controller steps (``experiments/bench_plant.py --scenarios``: friction 23, soft_servo 15).
@@ -211,7 +246,7 @@ def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: boo
     tells how many configurations this process has built programs for."""
     ep = episode_fn(config, trace, change)
     pa = 0 if plant_batched else None
-    extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None,  # lookahead: tracking only
+    extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None, "budget": None,  # lookahead: tracking only
                   **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
@@ -291,7 +326,7 @@ def run_episodes(
         S = np.zeros((n, m), dtype)
     devices = episode_devices(engine.devices)
     D = len(devices)
-    chunk = min(int(engine.chunk_size), B)
+    chunk = min(int(engine.chunk_size), chunk_bucket(B))  # a small batch runs as its bucket, padded
     chunk = -(-chunk // D) * D  # a multiple of the device count
     # At least 2 episodes per device: XLA compiles a batch of one differently (the batch axis is
     # squeezed away) and its episodes would differ from the same episodes in any larger batch
@@ -317,14 +352,17 @@ def run_episodes(
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
     # One program per structure: the float settings are data (kmfjax.engine.traced), so a sweep over them
     # compiles once.
-    static = structure(config) if engine.traced_numbers else config
+    static = program_config(config, engine)
     fn = compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
     # The inputs are made on the host (NumPy): a conversion on the device would compile a small program.
     values = {k: np.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
     extra = {"numbers": values,
              "noise": np.asarray([engine.noise_pos, engine.noise_rot], dtype),
              "dropout": np.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
-             "lookahead": np.int32(engine.lookahead)}
+             "lookahead": np.int32(engine.lookahead),
+             "budget": np.int32(config.budget) if engine.traced_numbers else None}
+    tracking, settling = tasks.path is not None, plant.mode == "dynamic" and tasks.path is None
+    frames = scan_length(config, m, tracking, settling)
     outs = []
     done = 0
     per = chunk // D
@@ -372,6 +410,9 @@ def run_episodes(
         wall = time.perf_counter() - t0
         keep = stop - start
         res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
+        for k in ("trace", "track"):  # the steps of the budget's own scan (the bucket's are longer)
+            if k in res:
+                res[k] = jax.tree_util.tree_map(lambda x: x[:, :frames], res[k])
         res["wall_s"] = np.full(keep, wall / chunk)
         outs.append(res)
         done += keep
