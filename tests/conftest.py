@@ -50,6 +50,11 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
         if "PYTEST_XDIST_WORKER" not in os.environ:  # once a run, before any worker starts
             _prune(_cache)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+# The program store (``kmfjax.engine.program_store``) beside it, for the tests' own ``run_episodes`` too (experiment
+# runs, in this process or a subprocess, use ``<cache>/programs`` anyway): a second run of the suite neither
+# traces nor compiles the episode programs it has stored. A test of the engine's own compiling turns it off
+# (``program_store.using(None)``).
+PROGRAMS = os.path.join(os.environ["JAX_COMPILATION_CACHE_DIR"], "programs")
 
 # On a GPU machine every pytest-xdist worker (one per core, -n auto) and every subprocess a test starts
 # shares the card: JAX's default of taking 75% of its memory when it starts would leave the second
@@ -59,6 +64,10 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 import jax
 import numpy as np
 import pytest
+
+from kmfjax.engine import program_store
+
+program_store.use(PROGRAMS)
 
 # Absolute tolerances per dtype, for results of order one that went through a
 # few products and a log/exp (measured errors are well below these).
@@ -230,3 +239,60 @@ def noise_run(runs_root, paper_runs):
     """A small ``noise_sweep`` multirun (KMF, two noise levels) into ``runs_root/noise``; it reuses the
     robustness run's compiled episodes (tracker noise is data)."""
     return _multirun(["experiment=noise_sweep", *NOISE, *SMALL], runs_root / "noise")
+
+
+# ``KMFJAX_TEST_PROFILE=<file>``: one JSON line per test phase (setup, call, teardown) and xdist worker with
+# its wall time, this process's tracing and compiling (``kmfjax.engine.compile_time``) and the programs it
+# compiled, by name and input shapes (JAX's compile log). Subprocesses a test starts are not counted. It is
+# how the suite's cost is read: `python experiments/suite_profile.py <file>` sums it by test, module and
+# program.
+_PROFILE = os.environ.get("KMFJAX_TEST_PROFILE")
+if _PROFILE:
+    import json
+    import logging
+    import re
+    import time
+
+    _compiled: list[list] = []  # [program (name and input shapes), XLA's seconds for it (or reading it back)]
+
+    class _CompileLog(logging.Handler):
+        _lowered = re.compile(r"Compiling (\S+) with global shapes and types (.*?)\. Argument mapping", re.S)
+        _compiled = re.compile(r"Finished XLA compilation of \S+ in ([0-9.]+) sec")
+
+        def emit(self, record):
+            msg = record.getMessage()
+            if m := self._lowered.search(msg):
+                _compiled.append([f"{m.group(1)} {m.group(2)[:300]}", None])
+            elif (m := self._compiled.search(msg)) and _compiled and _compiled[-1][1] is None:
+                _compiled[-1][1] = round(float(m.group(1)), 3)
+
+    jax.config.update("jax_log_compiles", True)
+    for _name in ("jax._src.interpreters.pxla", "jax._src.dispatch"):
+        _log = logging.getLogger(_name)
+        _log.addHandler(_CompileLog())
+        _log.propagate = False  # the programs go to the profile, not to the test output
+
+    def _phase(item, when):
+        from kmfjax.engine import compile_time
+
+        t0, c0, n0 = time.perf_counter(), compile_time.totals(), len(_compiled)
+        yield
+        d = compile_time.totals() - c0
+        rec = {"test": item.nodeid, "when": when, "wall_s": round(time.perf_counter() - t0, 3),
+               "compile_s": round(d.compile_s, 3), "trace_s": round(d.trace_s, 3), "programs": d.programs,
+               "cached": d.cached, "worker": os.environ.get("PYTEST_XDIST_WORKER", "main"),
+               "compiled": _compiled[n0:]}
+        with open(_PROFILE, "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_setup(item):
+        yield from _phase(item, "setup")
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_call(item):
+        yield from _phase(item, "call")
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_teardown(item):
+        yield from _phase(item, "teardown")

@@ -13,8 +13,8 @@ import pytest
 from kmfjax.sim import robots
 from kmfjax.control.episode import DONE, REASONS
 from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig, exploration_steps
-from kmfjax.engine.rollout import EngineConfig, compiled_chunk, oracle_assignment, run_episodes
-from kmfjax.engine.traced import structure
+from kmfjax.engine import program_store
+from kmfjax.engine.rollout import EngineConfig, compiled_chunk, oracle_assignment, program_config, run_episodes
 from kmfjax.sim.plant import PlantConfig, make_plant
 from kmfjax.app.results import episodes_frame, steps_frame
 from kmfjax.sim.targets import named_task, random_tasks, stack_tasks
@@ -73,9 +73,11 @@ def test_three_point_random_targets_and_engine_properties(three):
     robot, plant, S = three
     tasks = random_tasks(plant, jax.random.key(11), 32, -0.6, 0.6)
     key = jax.random.key(5)
-    fn = compiled_chunk(structure(CFG), True)
+    engine = EngineConfig(chunk_size=8, trace=True)
+    fn = compiled_chunk(program_config(CFG, engine), True)
     before = fn._cache_size()
-    res = run_episodes(plant, tasks, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True))
+    with program_store.using(None):  # the engine's own jitted program (the suite's store would serve it)
+        res = run_episodes(plant, tasks, CFG, key, S=S, engine=engine)
     assert fn._cache_size() - before <= 1  # four chunks, one compilation
     assert res["success"].mean() >= 0.8, res["success"].mean()
     assert np.all(res["steps"] <= CFG.budget)

@@ -116,8 +116,9 @@ def test_weakly_typed_results_are_not_kept(store):
 
 def test_without_a_store_nothing_is_kept(tmp_path, monkeypatch):
     monkeypatch.setattr(result_store, "stats", {"hit": 0, "miss": 0})
-    assert program_store.folder() is None
-    _same(result_store.call("t", "s", _f, _args()), _f(*_args()))
+    with program_store.using(None):  # the suite's own store is on (tests/conftest.py)
+        assert program_store.folder() is None
+        _same(result_store.call("t", "s", _f, _args()), _f(*_args()))
     assert result_store.stats == {"hit": 0, "miss": 0}
 
 

@@ -60,7 +60,9 @@ log = logging.getLogger("kmfjax")
 #: Bumped when the layout of an entry changes.
 FORMAT = 1
 MAX_AGE_DAYS = 14
-MAX_ENTRIES = 64
+#: An entry is 0.1-0.4 MB (the episode programs of the built-in experiments); 256 of them hold a sweep over many
+#: structures, or the test suite's programs, in well under 100 MB.
+MAX_ENTRIES = 256
 
 _folder: Path | None = None
 _loaded: dict[str, object] = {}
