@@ -1,20 +1,24 @@
-"""How episodes are run (``EngineConfig``), how many frames an episode's scan has (``n_iterations``) and the
-buckets that budgets and batches are rounded up to, so that nearby ones share a compiled program
-(``budget_bucket``, ``chunk_bucket``).
+"""How episodes are run (``EngineConfig``), how many frames an episode's scan has (``n_iterations``,
+``scan_length``), the buckets that budgets and batches are rounded up to, so that nearby ones share a
+compiled program (``budget_bucket``, ``chunk_bucket``), and the static key an episode program is compiled for
+(``program_config``).
 
 ``kmfjax.engine.rollout`` re-exports both (its users import them from there).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Literal
 
 from kmfjax.control.episode import check_choices
 from kmfjax.control.registry import build
+from kmfjax.engine.traced import structure
 from kmfjax.sim.tracker import check_tracker
 
-__all__ = ["EngineConfig", "n_iterations", "budget_bucket", "chunk_bucket", "BUDGET_BUCKETS"]
+__all__ = ["EngineConfig", "n_iterations", "scan_length", "budget_bucket", "chunk_bucket", "program_config", "with_budget",
+           "BUDGET_BUCKETS", "SETTLE_STEPS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,3 +114,32 @@ def chunk_bucket(episodes: int) -> int:
     episodes = max(int(episodes), 2)
     p = 1 << (episodes - 1).bit_length()  # the power of two >= episodes
     return 3 * p // 4 if p >= 4 and 3 * p // 4 >= episodes else p
+
+
+def with_budget(config, budget):
+    """A copy of ``config`` with ``budget`` (a static bucket, or the traced budget inside the program); the copy
+    bypasses ``__post_init__``, as ``kmfjax.engine.traced`` does."""
+    new = copy.copy(config)
+    object.__setattr__(new, "budget", budget)
+    return new
+
+
+def program_config(config, engine: EngineConfig):
+    """The static configuration the episode program of ``config`` is compiled for (``rollout.compiled_chunk``'s
+    key): with ``engine.traced_numbers``, its ``structure`` (the float settings are data) with the budget's
+    bucket for its budget (the budget is data too: budgets of one bucket share the program); else ``config``."""
+    if not engine.traced_numbers:
+        return config
+    return with_budget(structure(config), budget_bucket(config.budget))
+
+
+#: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
+#: success is judged on has settled: every scenario's servos stay within 5% of a step command after
+#: at most 23 controller steps (``experiments/bench_plant.py --scenarios``: friction 23, soft_servo 15).
+SETTLE_STEPS = 25
+
+
+def scan_length(config, m: int, tracking: bool, settling: bool) -> int:
+    """The scan iterations of an episode of ``config`` (past the opening one): ``budget + 1`` frames for a
+    tracking task, else ``n_iterations`` and, on a dynamic plant, ``SETTLE_STEPS`` more."""
+    return int(config.budget) + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)

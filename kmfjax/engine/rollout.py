@@ -31,7 +31,6 @@ by the engine for traces only.
 from __future__ import annotations
 
 import concurrent.futures
-import copy
 import dataclasses
 import functools
 import time
@@ -48,9 +47,10 @@ from kmfjax.sim.plant import OPENING_MODES, Plant, actuate, joint_positions, obs
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
-from kmfjax.engine.traced import numbers, structure, with_numbers
+from kmfjax.engine.traced import numbers, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
-from kmfjax.engine.config import EngineConfig, budget_bucket, chunk_bucket, n_iterations  # noqa: F401  (part of this module's API)
+from kmfjax.engine.config import (SETTLE_STEPS, EngineConfig, chunk_bucket, n_iterations, program_config,  # noqa: F401  (part of
+                                  scan_length, with_budget)  # this module's API)
 from kmfjax.sim.targets import Task
 from kmfjax.sim.tracker import dropouts, noisy
 
@@ -85,7 +85,7 @@ def episode_fn(config, trace: bool, change: bool = False):
         config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
         bucketed = extra.get("budget") is not None
         if bucketed:
-            config = _with_budget(config, extra["budget"])
+            config = with_budget(config, extra["budget"])
         ctrl = build(config)
         n, m = plant.n_points, plant.n_joints
         # A kinematic or quasi-static plant starts unobserved and the scan opens with an extra iteration (-1)
@@ -208,35 +208,6 @@ def episode_fn(config, trace: bool, change: bool = False):
         return res
 
     return run
-
-
-def _with_budget(config, budget):
-    """A copy of ``config`` with ``budget`` (a static bucket, or the traced budget inside the program); the copy
-    bypasses ``__post_init__``, as ``kmfjax.engine.traced`` does."""
-    new = copy.copy(config)
-    object.__setattr__(new, "budget", budget)
-    return new
-
-
-def program_config(config, engine: EngineConfig):
-    """The static configuration the episode program of ``config`` is compiled for (``compiled_chunk``'s key):
-    with ``engine.traced_numbers``, its ``structure`` (the float settings are data) with the budget's bucket
-    for its budget (the budget is data too: budgets of one bucket share the program); else ``config``."""
-    if not engine.traced_numbers:
-        return config
-    return _with_budget(structure(config), budget_bucket(config.budget))
-
-
-def scan_length(config, m: int, tracking: bool, settling: bool) -> int:
-    """The scan iterations of an episode of ``config`` (past the opening one): ``budget + 1`` frames for a
-    tracking task, else ``n_iterations`` and, on a dynamic plant, ``SETTLE_STEPS`` more."""
-    return int(config.budget) + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
-
-
-#: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
-#: success is judged on has settled: every scenario's servos stay within 5% of a step command after
-#: at most 23 controller steps (``experiments/bench_plant.py --scenarios``: friction 23, soft_servo 15).
-SETTLE_STEPS = 25
 
 
 @functools.lru_cache(maxsize=32)
