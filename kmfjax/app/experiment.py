@@ -158,7 +158,7 @@ def _another_run(out: Path, config) -> str | None:
 def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
     """``run``'s body, with the run directory's lock held; it reads the plan only."""
     E = p.episodes
-    size = min(int(p.engine.chunk_size), E)  # episodes a stored chunk (run_episodes pads a smaller batch to its bucket)
+    size = min(int(p.engine.chunk_size), E)  # episodes per stored chunk (run_episodes pads a smaller batch to its bucket)
     try:
         store = RunStore(out, dict(p.config), len(p.cells), E, size)
     except ValueError as e:

@@ -3,7 +3,8 @@
 compiled program (``budget_bucket``, ``chunk_bucket``), and the static key an episode program is compiled for
 (``program_config``).
 
-``kmfjax.engine.rollout`` re-exports both (its users import them from there).
+``kmfjax.engine.rollout`` re-exports ``EngineConfig``, ``n_iterations``, ``scan_length``, ``program_config`` and
+``SETTLE_STEPS`` (its users import them from there).
 """
 
 from __future__ import annotations
