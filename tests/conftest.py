@@ -95,6 +95,16 @@ def rng():
 # Experiment runs shared by the experiment and notebook tests: the smoke size of
 # every experiment (same budget, chunk and tracing, so the episode function is
 # compiled once per number of control points).
+def assert_same_bits(actual, desired, gpu_atol: float, err_msg: str = "") -> None:
+    """Two programs that do the same arithmetic give the same bits on the CPU, where XLA rounds them alike
+    (asserted exactly there, and in CI). A GPU's compiler fuses two such programs differently, so there they
+    agree to ``gpu_atol`` (set per test from float32's roundoff as that test's loop amplifies it)."""
+    if jax.default_backend() == "cpu":
+        np.testing.assert_array_equal(actual, desired, err_msg=err_msg)
+    else:
+        np.testing.assert_allclose(actual, desired, rtol=0, atol=gpu_atol, err_msg=err_msg)
+
+
 SMALL = ["episodes=2", "budget=30", "engine.chunk_size=2", "engine.trace=true", "progress=false"]
 SWEEP = ["arrangement=two,three", "task.q_range=0.3,0.6"]
 

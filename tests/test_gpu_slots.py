@@ -74,6 +74,11 @@ def test_nothing_to_pin_and_bad_values(tmp_path, monkeypatch):
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "-1")
     assert gpu_slots.visible_gpus() == []
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1")
+    for platforms, want in [("cpu", []), ("cuda", ["0", "1"]), ("cuda,cpu", ["0", "1"]), ("", ["0", "1"])]:
+        monkeypatch.setenv("JAX_PLATFORMS", platforms)  # a CPU job on a GPU machine claims no GPU
+        assert gpu_slots.visible_gpus() == want, platforms
+    monkeypatch.delenv("JAX_PLATFORMS")
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1")
     assert gpu_slots.pin(0, lock_dir=tmp_path) is None  # KMFJAX_GPUS_PER_JOB=0: not pinned
     with pytest.raises(ValueError, match="has 2 GPU"):
         gpu_slots.pin(3, lock_dir=tmp_path)

@@ -28,10 +28,10 @@ from conftest import SMALL, _multirun
 SEEDS = ["seed=0,1,2,3"]
 
 
-def _sweep(sweep_dir, *overrides, check=True):
+def _sweep(sweep_dir, *overrides, check=True, env=None):
     cmd = [sys.executable, "-m", "kmfjax.app.cli", "-m", "experiment=robustness", *SMALL, *overrides,
            f"hydra.sweep.dir={sweep_dir}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     return proc
@@ -55,7 +55,9 @@ def _assert_four_complete_runs(sweep_dir):
 
 def test_joblib_launcher_runs_four_jobs_in_parallel_workers(tmp_path):
     d = tmp_path / "joblib"
-    proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *SEEDS)
+    # On the CPU: a machine of one GPU refuses two jobs at once by design (kmfjax.app.gpu_slots).
+    proc = _sweep(d, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *SEEDS,
+                  env={**os.environ, "JAX_PLATFORMS": "cpu"})
     assert "Joblib.Parallel(n_jobs=2,backend=loky" in proc.stdout + proc.stderr
     _assert_four_complete_runs(d)
 

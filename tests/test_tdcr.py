@@ -29,6 +29,7 @@ from kmfjax.sim.plant import (PlantConfig, actuate, make_plant, observe, poses_a
                               settled_jacobian)
 from kmfjax.sim.robots.robot import _measured_tendon_assignment, settle_host
 from kmfjax.sim.robots.tdcr import TDCRSpec, _angle, mjcf_from_tdcr, parse_tdcr
+from conftest import assert_same_bits
 
 # C MuJoCo settle length for "at equilibrium": the designed settle rate is stiffness / damping = 5 /s, and
 # the timesteps are 0.15 s (the default and the built-ins): 600 steps are 90 s, e^-450 of the initial motion.
@@ -389,8 +390,9 @@ def test_an_unobserved_start_settled_by_the_opening_step_is_reset_bit_for_bit(td
         q = jnp.asarray(q, jnp.float32)
         want, got = reset(qs, q), actuate(qs, unobserved(qs, q), jnp.zeros(6, jnp.float32), opening=True)
         for name in ("qpos", "qvel", "site_xpos", "site_xmat"):
-            np.testing.assert_array_equal(np.asarray(getattr(got.data, name)), np.asarray(getattr(want.data, name)),
-                                          err_msg=name)
+            # A GPU: within 1e-6 (an H100 gave 1.2e-7, float32's roundoff over the settle's steps).
+            assert_same_bits(np.asarray(getattr(got.data, name)), np.asarray(getattr(want.data, name)),
+                             gpu_atol=1e-6, err_msg=name)
         np.testing.assert_array_equal(np.asarray(got.command), np.asarray(want.command))
         assert int(got.unsettled) == int(want.unsettled) == 0
 

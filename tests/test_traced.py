@@ -19,6 +19,7 @@ from kmfjax.control.regression import RegressionConfig
 from kmfjax.sim.targets import random_tasks
 from kmfjax.engine import program_store
 from kmfjax.engine.traced import TRACED, numbers, structure, with_numbers
+from conftest import assert_same_bits
 
 CFG = KMFConfig(budget=25)
 
@@ -92,8 +93,9 @@ def test_traced_numbers_give_the_episodes_of_a_program_compiled_for_the_value(pl
     ref = jax.device_get(const(plant, tasks, keys, np.asarray(S, np.float32), None, extra))
     for k in ("success", "steps", "explore_steps", "reason"):
         np.testing.assert_array_equal(traced[k], ref[k], err_msg=k)
-    np.testing.assert_array_equal(traced["final_dist"], ref["final_dist"])
-    np.testing.assert_array_equal(traced["final_q"], ref["final_q"])
+    # 1e-4 on a GPU: 0.4% of sigma (an H100 gave 1.5e-5 after 25 steps of the closed loop).
+    assert_same_bits(traced["final_dist"], ref["final_dist"], gpu_atol=1e-4)
+    assert_same_bits(traced["final_q"], ref["final_q"], gpu_atol=1e-3)
 
 
 def _programs_asked(planar, monkeypatch, configs, traced: bool) -> list:

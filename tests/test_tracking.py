@@ -24,6 +24,7 @@ from kmfjax.engine.tracking import tracking_errors
 from kmfjax.sim import robots
 from kmfjax.sim.plant import make_plant
 from kmfjax.sim.targets import random_tasks
+from conftest import assert_same_bits
 
 
 def _metrics_by_loops(pos, rot, dist, sigma, lock_mm, lock_deg, lock_frames):
@@ -140,7 +141,8 @@ def test_a_path_that_does_not_move_is_reaching_that_target(arm3, config):
     for e in range(4):
         stop = int(np.argmax(reach["trace"]["phase"][e] == kmfjax.control.DONE))
         assert stop > 0
-        np.testing.assert_array_equal(reach["trace"]["b"][e, :stop], track["trace"]["b"][e, :stop])
+        # A GPU: within 1e-4 of a command of 0.05 (an H100 gave 2.4e-5 by step 13).
+        assert_same_bits(reach["trace"]["b"][e, :stop], track["trace"]["b"][e, :stop], gpu_atol=1e-4)
         assert np.all(track["trace"]["phase"][e, :config.budget] != kmfjax.control.DONE)  # no stop on success
     assert track["success"].all() and np.all(track["steps"] == config.budget)
     assert track["track"]["pos"].shape == (4, config.budget + 1, 1)

@@ -34,9 +34,14 @@ _held: dict[str, dict[str, object]] = {}  # lock_dir -> {gpu: open lock file}: k
 def visible_gpus() -> list[str]:
     """The NVIDIA GPUs this process may use, as ``CUDA_VISIBLE_DEVICES`` entries.
 
-    ``CUDA_VISIBLE_DEVICES`` when it is set (``""`` or ``-1``: none), else the
-    indices ``nvidia-smi -L`` lists; ``[]`` on a machine without NVIDIA GPUs.
+    ``[]`` when ``JAX_PLATFORMS`` is set and names no GPU platform (``cpu``: the
+    jobs do not touch the GPUs, so they need no claim); else ``CUDA_VISIBLE_DEVICES``
+    when it is set (``""`` or ``-1``: none), else the indices ``nvidia-smi -L``
+    lists; ``[]`` on a machine without NVIDIA GPUs.
     """
+    platforms = os.environ.get("JAX_PLATFORMS", "").strip()
+    if platforms and not {"cuda", "gpu"} & {p.strip().lower() for p in platforms.split(",")}:
+        return []
     env = os.environ.get("CUDA_VISIBLE_DEVICES")
     if env is not None:
         ids = [x.strip() for x in env.split(",") if x.strip()]
