@@ -130,6 +130,8 @@ def main(argv=None):
                     "(kmfjax.control.regression.UNROLL; all=N for every loop)")
     ap.add_argument("--kernel-names", type=int, default=0, help="with --profile: the most frequent kernel names")
     ap.add_argument("--ops-only", action="store_true", help="only the operations table (nothing compiled)")
+    ap.add_argument("--qp-iterations", type=int, help="the command regression's FISTA iterations "
+                    "(controller.regression.qp_iterations; default: the workload's own)")
     args = ap.parse_args(argv)
     for item in filter(None, args.unroll.split(",")):
         loop, _, n = item.partition("=")
@@ -138,10 +140,14 @@ def main(argv=None):
                 ap.error(f"--unroll: no loop {name!r}; the loops are {sorted(regression.UNROLL)}")
             regression.UNROLL[name] = int(n)
     cfg, p, c, key = workload(args.overrides, args.batch)
+    if args.qp_iterations is not None:
+        reg = dataclasses.replace(p.controller.regression, qp_iterations=args.qp_iterations)
+        p = dataclasses.replace(p, controller=dataclasses.replace(p.controller, regression=reg))
     B = args.batch
     T = n_iterations(p.controller, c.plant.n_joints)
     print(f"device: {device_name()}; jax {jax.__version__}; batch {B}, {T} iterations per episode; "
-          f"overrides {args.overrides or 'none'}; unrolled {regression.UNROLL}", flush=True)
+          f"overrides {args.overrides or 'none'}; qp_iterations {p.controller.regression.qp_iterations}; "
+          f"unrolled {regression.UNROLL}", flush=True)
     fn, fargs = episode_program(p, c, key, B)
     if not args.no_ops:
         print("\n1. Operations by origin (jaxpr equations):\n" + op_table(fn, fargs, args.top, args.depth, args.grep), flush=True)
