@@ -58,7 +58,8 @@ def wilson(s: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
+    # At 0 or n successes the bound is exactly 0 or 1 (c - h, c + h round a few ulps inside it).
+    return (0.0 if s == 0 else max(0.0, c - h), 1.0 if s == n else min(1.0, c + h))
 
 
 def _steps(ep: pd.DataFrame, budget: int) -> np.ndarray:
@@ -122,11 +123,14 @@ def main(argv=None) -> int:
     r.add_argument("out", type=Path)
     r.add_argument("--episodes", type=int, default=1000)
     r.add_argument("--only", default="", help=f"comma-separated jobs (default: all of {', '.join(JOBS)})")
-    r.add_argument("overrides", nargs="*", help="more overrides for every job (after --)")
     c = sub.add_parser("compare", help="compare two folders written by `run`, paired on the targets")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)
-    a = p.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # The overrides after "--" (argparse's subcommands do not take them through a positional).
+    overrides = argv[argv.index("--") + 1:] if "--" in argv else []
+    a = p.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
+    a.overrides = overrides
     if a.cmd == "run":
         only = [s for s in a.only.split(",") if s]
         unknown = sorted(set(only) - set(JOBS))
