@@ -186,7 +186,9 @@ def main(argv=None):
         times.append(time.perf_counter() - t0)
     run_s = float(np.median(times))
     loops = op_count.launches(hlo)
-    scan = max(loops["loops"], key=lambda lp: lp["trips"] or 0, default={"kernels": 0, "inner_trips": 0})
+    # The loop over steps: the entry's loop with the most kernels a trip (a scan, or with engine.early_exit a
+    # while loop whose trips are data).
+    scan = max(loops["loops"], key=lambda lp: lp["kernels"], default={"kernels": 0, "inner_trips": 0})
     rows = [("StableHLO operations", stablehlo), ("optimised HLO instructions", instructions),
             ("kernels per scan iteration (HLO count)", scan["kernels"]),
             ("inner loop trips per scan iteration", scan["inner_trips"]),
@@ -206,10 +208,15 @@ def main(argv=None):
         k = gpu_kernels(args.profile)
         names = k.pop("names", collections.Counter())
         print("\n3. Profile of one run:", json.dumps(k))
+        # With engine.early_exit the loop ends when the batch has finished, after fewer than T iterations: the
+        # profile's kernels per iteration need --overrides engine.early_exit=false (a scan of T).
+        full = bool(scan.get("trips"))
         for name, count in names.most_common(args.kernel_names):
-            print(f"  {count / T:>8.1f} per iteration  {name[:100]}")
+            print(f"  {count / T:>8.1f} per iteration  {name[:100]}" if full else f"  {count:>8d}  {name[:100]}")
         if k.get("kernels"):
-            print(f"  kernels per scan iteration {k['kernels'] / T:.0f}; busy / span {k['busy_s'] / k['span_s']:.1%}; "
+            print((f"  kernels per scan iteration {k['kernels'] / T:.0f}" if full else
+                   f"  kernels {k['kernels']} (the loop ended early: per iteration with engine.early_exit=false)")
+                  + f"; busy / span {k['busy_s'] / k['span_s']:.1%}; "
                   f"mean kernel {k['summed_s'] / k['kernels'] * 1e6:.1f} us")
 
 

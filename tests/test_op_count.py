@@ -41,7 +41,7 @@ def test_loop_trips_multiply_nested_loops_and_unrolled_ones_have_none():
     assert op_count.loop_trips(jax.make_jaxpr(lambda x: f(x, True))(x)) == (5, 0)  # no loop left
 
 
-def _episode_jaxpr(mode: str, jaxpr: bool = False):
+def _episode_jaxpr(mode: str, jaxpr: bool = False, trace: bool = False):
     robot = robots.make("planar2")
     plant = make_plant(robot, PlantConfig(mode=mode))
     tasks = random_tasks(plant, jax.random.key(0), 2, -0.5, 0.5)
@@ -50,7 +50,7 @@ def _episode_jaxpr(mode: str, jaxpr: bool = False):
     extra = {"numbers": {k: np.asarray(v, np.float32) for k, v in numbers(cfg).items()},
              "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1),
              "budget": None}
-    fn = compiled_chunk(structure(cfg), False)
+    fn = compiled_chunk(structure(cfg), trace)
     S = np.asarray(oracle_assignment(robot, plant), np.float32)
     program = jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra)
     return program if jaxpr else op_count.count(program, depth=4)[0]
@@ -105,6 +105,8 @@ def test_an_engine_step_launches_few_loop_trips():
     episode program (KMF's defaults). Each trip launches its body's kernels on a GPU. The solver's small
     loops are unrolled (``regression.UNROLL``): 307 trips a step before (the power iteration, FISTA's 60
     iterations four times, the line search), 73 now; a new loop in the step, or an unroll undone, shows here."""
-    length, trips = op_count.loop_trips(_episode_jaxpr("kinematic", jaxpr=True))
-    assert length == 12  # budget 10 + 1, and the opening iteration
+    length, trips = op_count.loop_trips(_episode_jaxpr("kinematic", jaxpr=True, trace=True))
+    assert length == 12  # the scan of a traced episode: budget 10 + 1, and the opening iteration
     assert trips <= 80, trips
+    # Untraced, the loop over steps ends when the batch has finished (its trips are data), with the same step.
+    assert op_count.loop_trips(_episode_jaxpr("kinematic", jaxpr=True)) == (None, trips)

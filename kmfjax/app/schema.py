@@ -273,7 +273,9 @@ EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmf
     ``JAX_COMPILATION_CACHE_DIR``, where set, wins), so only a machine's first run compiles;
     ``programs``: also keep the episode programs themselves in its ``programs/`` folder
     (``kmfjax.engine.program_store``), so that a warm start does not trace them either, and the drawn
-    targets (``kmfjax.engine.result_store``), so that it does not load the target program (``false``: off)."""
+    targets (``kmfjax.engine.result_store``), so that it does not load the target program (``false``: off);
+    ``early_exit``: the loop over steps ends when every episode of the chunk has finished (``false``: the
+    whole scan always; the same results)."""
 
 
 #: ``ScenarioSettings``.

@@ -56,7 +56,9 @@ class EngineConfig:
     (``jax.default_matmul_precision``): ``"highest"`` (default) in float32 on every platform; ``"default"``
     leaves JAX's choice, which on recent NVIDIA GPUs is TensorFloat-32 (a 10-bit mantissa: MJX's
     kinematics and the controllers' regressions then lose about three decimal digits). On a CPU both give
-    the same bits (docs/speed.md).
+    the same bits (docs/speed.md). ``early_exit``: the loop over steps ends when every episode of the
+    chunk has finished (``kmfjax.engine.loop``; traces, tracking, a dynamic plant and a mid-episode
+    change always run the whole scan); ``False`` runs the whole scan always (the same results).
     """
 
     chunk_size: int = 256
@@ -72,6 +74,7 @@ class EngineConfig:
     traced_numbers: bool = True
     lookahead: int = 1
     matmul_precision: Literal["highest", "default"] = "highest"
+    early_exit: bool = True
 
     def __post_init__(self):
         check_choices(self, "engine")

@@ -1,5 +1,5 @@
-"""The inputs of a batch of episodes: the oracle assignment, per-episode robot variants, target checks, and what
-a model-based controller is given at each step (``model_aux``)."""
+"""The inputs of a batch of episodes: the oracle assignment, per-episode robot variants, target checks, what
+a model-based controller is given at each step (``model_aux``), and the devices a batch is spread over."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 from kmfjax.control.registry import Aux
 from kmfjax.sim.plant import Plant, jacobian, joint_positions, settled_jacobian
 
-__all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux"]
+__all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux", "episode_devices"]
 
 
 def oracle_assignment(robot, plant: Plant) -> np.ndarray:
@@ -85,3 +85,12 @@ def model_aux(plant: Plant, model: Plant, ps) -> Aux:
 
         return Aux(ps.command, model, settled)
     return Aux(joint_positions(plant, ps), model, functools.partial(_model_jacobian, model))
+
+
+def episode_devices(devices: int) -> list:
+    """The local devices a chunk's episodes are spread over: the first ``devices`` (0: all)."""
+    local = jax.local_devices()
+    D = len(local) if int(devices) == 0 else int(devices)
+    if D > len(local):
+        raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
+    return local[:D]

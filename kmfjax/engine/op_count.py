@@ -82,9 +82,9 @@ def _trips(eqn) -> int:
     return 1
 
 
-def loop_trips(jaxpr) -> tuple[int, int]:
-    """``(length, trips)`` of ``jaxpr``'s outermost loop (an episode program's scan over steps): its length
-    (trips, for a ``scan``) and the trips of the loops nested in one of its trips, multiplied out (a ``while``
+def loop_trips(jaxpr) -> tuple[int | None, int]:
+    """``(length, trips)`` of ``jaxpr``'s outermost loop (an episode program's loop over steps): its length
+    (trips, for a ``scan``; ``None`` for a ``while``, whose trips are data: ``kmfjax.engine.loop``) and the trips of the loops nested in one of its trips, multiplied out (a ``while``
     counts one trip; an unrolled scan none, its body's loops as often as it is unrolled). The same on every
     platform: what a GPU launches per step grows with it (``launches`` counts the kernels themselves)."""
 
@@ -109,7 +109,8 @@ def loop_trips(jaxpr) -> tuple[int, int]:
         for eqn in j.eqns:
             subs = list(_subjaxprs(eqn))
             if eqn.primitive.name in ("scan", "while"):
-                return int(eqn.params.get("length", 1)), sum(inner(s) for s in subs)
+                length = int(eqn.params["length"]) if eqn.primitive.name == "scan" else None
+                return length, sum(inner(s) for s in subs)
             for s in subs:
                 found = outer(s)
                 if found is not None:

@@ -45,10 +45,11 @@ from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from kmfjax.sim.plant import OPENING_MODES, Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
-from kmfjax.engine.inputs import check_targets, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
+from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
 from kmfjax.engine.traced import numbers, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
+from kmfjax.engine.loop import episode_loop
 from kmfjax.engine.config import (SETTLE_STEPS, EngineConfig, chunk_bucket, n_iterations, program_config,  # noqa: F401  (part of
                                   scan_length, with_budget)  # this module's API)
 from kmfjax.sim.targets import Task
@@ -58,7 +59,7 @@ __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "prog
            "check_targets"]
 
 
-def episode_fn(config, trace: bool, change: bool = False):
+def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = True):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
     ``config``: a registered controller's settings (``kmfjax.control.registry``); the engine uses only its
@@ -78,6 +79,7 @@ def episode_fn(config, trace: bool, change: bool = False):
     itself is that number: from the scan iteration where the budget's own scan would have ended on, nothing
     changes (the controller's state is held, no command is sent, the plant is not advanced), so the results
     are those of a scan of the budget's own length, and ``run_episodes`` cuts the traces to it.
+    ``early_exit``: end the loop when the episode has finished, unless a step after it is wanted (``loop``).
     """
     static = config
 
@@ -167,10 +169,15 @@ def episode_fn(config, trace: bool, change: bool = False):
                     out["target"], out["pose"] = want, true_obs.astype(want.dtype)
             return (ps, cs_new, left, fault, at_stop), out
 
-        left0 = jnp.zeros((n,), jnp.int32)
-        at_stop0 = jnp.full((n,), jnp.inf, task.targets.dtype)
-        (ps, cs, _, fault, at_stop), tr = jax.lax.scan(body, (ps, cs, left0, jnp.asarray(False), at_stop0),
-                                                       jnp.arange(-1 if lead else 0, T))
+        left0, at_stop0 = jnp.zeros((n,), jnp.int32), jnp.full((n,), jnp.inf, task.targets.dtype)
+
+        def finished(carry, i):  # nothing changes from here on; traces, tracking, settling, a change go on
+            _, cs, _, fault, _ = carry
+            return (cs.status.phase == DONE) | fault | ((i >= T_own) if bucketed else jnp.asarray(False))
+
+        (ps, cs, _, fault, at_stop), tr = episode_loop(
+            body, (ps, cs, left0, jnp.asarray(False), at_stop0), -1 if lead else 0, T,
+            finished if early_exit and not (trace or tracking or settling or change) else None)
         if lead:  # the opening iteration's rows
             tr = jax.tree_util.tree_map(lambda x: x[1:], tr)
         # The true distances of every point to its target (no tracker noise), on the robot
@@ -210,25 +217,24 @@ def episode_fn(config, trace: bool, change: bool = False):
     return run
 
 
-@functools.lru_cache(maxsize=32)
-def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False):
+def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False,
+                   early_exit: bool = True):
     """The jitted, vmapped episode program of ``config`` (``episode_fn``), memoised per (config, trace,
-    batched plant, change): ``fn(plant, tasks, keys, S, model, extra)``. ``compiled_chunk.cache_info()``
+    batched plant, change, early exit): ``fn(plant, tasks, keys, S, model, extra)``. ``compiled_chunk.cache_info()``
     tells how many configurations this process has built programs for."""
-    ep = episode_fn(config, trace, change)
+    return _compiled_chunk(config, bool(trace), bool(plant_batched), bool(change), bool(early_exit))
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_chunk(config, trace: bool, plant_batched: bool, change: bool, early_exit: bool):
+    ep = episode_fn(config, trace, change, early_exit)
     pa = 0 if plant_batched else None
     extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None, "budget": None,  # lookahead: tracking only
                   **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
 
 
-def episode_devices(devices: int) -> list:
-    """The local devices a chunk's episodes are spread over: the first ``devices`` (0: all)."""
-    local = jax.local_devices()
-    D = len(local) if int(devices) == 0 else int(devices)
-    if D > len(local):
-        raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
-    return local[:D]
+compiled_chunk.cache_info = _compiled_chunk.cache_info  # one key per program, however the call is written
 
 
 def run_episodes(
@@ -324,7 +330,8 @@ def run_episodes(
     # One program per structure: the float settings are data (kmfjax.engine.traced), so a sweep over them
     # compiles once.
     static = program_config(config, engine)
-    fn = compiled_chunk(static, bool(engine.trace), bool(plant_batched), change)
+    variant = (bool(engine.trace), bool(plant_batched), change, bool(engine.early_exit))
+    fn = compiled_chunk(static, *variant)
     # The inputs are made on the host (NumPy): a conversion on the device would compile a small program.
     values = {k: np.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
     extra = {"numbers": values,
@@ -368,8 +375,7 @@ def run_episodes(
             args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
             with matmul_precision(engine.matmul_precision):  # per thread: each device's thread traces its own
                 if D == 1:  # a stored program, when there is one, neither traces nor compiles
-                    return program_store.call("episodes", (static, bool(engine.trace), bool(plant_batched), change),
-                                              fn, args)
+                    return program_store.call("episodes", (static, *variant), fn, args)
                 return fn(*args)
 
         if D == 1:

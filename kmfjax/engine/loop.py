@@ -1,0 +1,42 @@
+"""The episode's loop over its steps: a scan, or a loop that ends when the episode has finished.
+
+An episode that has finished (its controller stopped, its plant failed, or it is past its budget's own
+scan) changes nothing from then on: ``kmfjax.control.bookkeeping.episode_step`` holds a stopped
+controller's state, and the engine then neither commands nor moves the plant. Its results are those of
+the step it finished at, so a loop may end there. Under ``vmap`` a ``while_loop`` runs until every episode
+of the batch has finished, holding those that have: a batch that stops at step 25 of a budget of 150 runs
+25 steps, not 150. Each step is the scan's own step, so the results are the scan's to the bit on the CPU.
+
+Where steps matter after the stop, the scan stays: per-step traces, tracking (a path goes on after the
+stop), a plant that settles after it (dynamic), and a mid-episode change (the controller's memory may be
+reset at the change after it stopped).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["episode_loop"]
+
+
+def episode_loop(body, init, first: int, length: int, finished=None):
+    """``body(carry, i) -> (carry, out)`` for ``i = first .. length - 1``: ``(carry, outs)``.
+
+    ``finished(carry, i) -> bool``: where given, the loop ends at the first ``i`` where it is true, and
+    ``outs`` is ``{}`` (``body``'s outputs are not kept; give no ``finished`` where they are wanted).
+    ``first`` and ``length`` are Python ints.
+    """
+    if finished is None:
+        return jax.lax.scan(body, init, jnp.arange(first, length))
+
+    def going(c):
+        i, carry = c
+        return (i < length) & ~finished(carry, i)
+
+    def step(c):
+        i, carry = c
+        return i + 1, body(carry, i)[0]
+
+    _, carry = jax.lax.while_loop(going, step, (jnp.asarray(first, jnp.int32), init))
+    return carry, {}
