@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call's measurements for issue 42, most important first, within LIMIT_S seconds in all:
-# the episode program's kernels per scan iteration and throughput at batch 16,384 (part U, this tree), the main
+# the episode program's kernels per scan iteration and throughput at batch 16,384 (part U, this tree, with
+# the loop ending early and with the whole scan), the main
 # job cold and warm (S, the base tree and this one), the base tree's throughput (B), then the default suite on
 # the GPU (T) for the seconds left. Results are packed into $OUT/gpu_session.tgz (the text files of each part).
 #   OUT=/dir LIMIT_S=570 BASE=/path/to/base/tree bash experiments/gpu_session.sh
@@ -12,6 +13,9 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site OUT=/tmp/sg
 nvidia-smi -L
 TREES="new:$PWD" UNROLL_VARIANTS=none bash experiments/speed_gpu.sh U
+echo "--- the whole scan (engine.early_exit=false): kernels per iteration"
+PYTHONPATH=/tmp/site:$PWD timeout 200 python3 experiments/cost_analysis.py --batch 16384 --no-ops --repeats 3 --overrides engine.early_exit=false \
+  --profile /tmp/profile_full 2>&1 | grep -E "kernels|episodes/s|run s|success" | tee /tmp/sg/new_U_full.txt
 TREES="base:$BASE new:$PWD" bash experiments/speed_gpu.sh S
 TREES="base:$BASE" bash experiments/speed_gpu.sh B
 left=$(( LIMIT_S - ($(date +%s) - t0) - 15 ))
