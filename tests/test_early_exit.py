@@ -30,6 +30,19 @@ def test_the_loop_ends_at_the_first_finished_step_and_vmap_holds_each_lane():
     # Under vmap each episode stops at its own step (the batch runs until the last one has).
     lanes = jax.vmap(lambda c0, k: episode_loop(count, c0, 0, 100, lambda c, i: c >= k)[0])
     np.testing.assert_array_equal(lanes(jnp.zeros(3, jnp.int32), jnp.array([3, 7, 200])), [3, 7, 100])
+    # Given the vmap axis's name, the loop asks once for the whole axis: it ends when every lane has finished,
+    # and a lane that finished goes on taking the body's steps (the engine's body holds such an episode).
+    axis = jax.vmap(lambda c0, k: episode_loop(count, c0, 0, 100, lambda c, i: c >= k, axis_name="e")[0],
+                    axis_name="e")
+    np.testing.assert_array_equal(axis(jnp.zeros(3, jnp.int32), jnp.array([3, 7, 9])), [9, 9, 9])
+    np.testing.assert_array_equal(axis(jnp.zeros(2, jnp.int32), jnp.array([3, 200])), [100, 100])
+    # The loop itself is not batched: its condition is one bool (a batched one would be lowered as a select
+    # between old and new carries on every trip).
+    def condition(fn):
+        eqn, = (e for e in jax.make_jaxpr(fn)(jnp.zeros(3, jnp.int32), jnp.array([3, 7, 9])).eqns
+                if e.primitive.name == "while")
+        return eqn.params["cond_jaxpr"].out_avals[0].shape
+    assert condition(axis) == () and condition(lanes) == (3,)
 
 
 @pytest.fixture(scope="module")

@@ -109,4 +109,10 @@ def test_an_engine_step_launches_few_loop_trips():
     assert length == 12  # the scan of a traced episode: budget 10 + 1, and the opening iteration
     assert trips <= 80, trips
     # Untraced, the loop over steps ends when the batch has finished (its trips are data), with the same step.
-    assert op_count.loop_trips(_episode_jaxpr("kinematic", jaxpr=True)) == (None, trips)
+    untraced = _episode_jaxpr("kinematic", jaxpr=True)
+    assert op_count.loop_trips(untraced) == (None, trips)
+    # That loop asks once for the whole batch whether it has finished (one bool, not one per episode: a
+    # batched condition is lowered as a select between old and new carries on every trip).
+    (program,) = [e for e in untraced.jaxpr.eqns if "jaxpr" in e.params]  # the jitted chunk
+    (steps,) = [e for e in program.params["jaxpr"].eqns if e.primitive.name == "while"]
+    assert steps.params["cond_jaxpr"].out_avals[0].shape == ()

@@ -20,19 +20,24 @@ import jax.numpy as jnp
 __all__ = ["episode_loop"]
 
 
-def episode_loop(body, init, first: int, length: int, finished=None):
+def episode_loop(body, init, first: int, length: int, finished=None, axis_name=None):
     """``body(carry, i) -> (carry, out)`` for ``i = first .. length - 1``: ``(carry, outs)``.
 
     ``finished(carry, i) -> bool``: where given, the loop ends at the first ``i`` where it is true, and
     ``outs`` is ``{}`` (``body``'s outputs are not kept; give no ``finished`` where they are wanted).
-    ``first`` and ``length`` are Python ints.
+    ``axis_name``: the ``vmap`` axis the loop runs under; it then ends at the first ``i`` where
+    ``finished`` is true for every element of that axis, and ``body`` must change nothing that matters
+    for an element that has finished. ``first`` and ``length`` are Python ints.
     """
     if finished is None:
         return jax.lax.scan(body, init, jnp.arange(first, length))
 
     def going(c):
         i, carry = c
-        return (i < length) & ~finished(carry, i)
+        done = finished(carry, i)
+        if axis_name is not None:  # all of them: one answer for the whole axis
+            done = jax.lax.psum((~done).astype(jnp.int32), axis_name) == 0
+        return (i < length) & ~done
 
     def step(c):
         i, carry = c

@@ -59,7 +59,7 @@ __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "prog
            "check_targets"]
 
 
-def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = True):
+def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = True, axis_name=None):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
     ``config``: a registered controller's settings (``kmfjax.control.registry``); the engine uses only its
@@ -80,6 +80,8 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     changes (the controller's state is held, no command is sent, the plant is not advanced), so the results
     are those of a scan of the budget's own length, and ``run_episodes`` cuts the traces to it.
     ``early_exit``: end the loop when the episode has finished, unless a step after it is wanted (``loop``).
+    ``axis_name``: the name of the ``vmap`` axis the episodes run under (``compiled_chunk``'s), so that the
+    loop ends when all of them have finished without being batched itself (``kmfjax.engine.loop``).
     """
     static = config
 
@@ -177,7 +179,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
 
         (ps, cs, _, fault, at_stop), tr = episode_loop(
             body, (ps, cs, left0, jnp.asarray(False), at_stop0), -1 if lead else 0, T,
-            finished if early_exit and not (trace or tracking or settling or change) else None)
+            finished if early_exit and not (trace or tracking or settling or change) else None, axis_name)
         if lead:  # the opening iteration's rows
             tr = jax.tree_util.tree_map(lambda x: x[1:], tr)
         # The true distances of every point to its target (no tracker noise), on the robot
@@ -217,6 +219,10 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     return run
 
 
+#: The name of the episodes' ``vmap`` axis in ``compiled_chunk``'s program.
+EPISODES_AXIS = "episodes"
+
+
 def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False,
                    early_exit: bool = True):
     """The jitted, vmapped episode program of ``config`` (``episode_fn``), memoised per (config, trace,
@@ -227,11 +233,11 @@ def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: boo
 
 @functools.lru_cache(maxsize=32)
 def _compiled_chunk(config, trace: bool, plant_batched: bool, change: bool, early_exit: bool):
-    ep = episode_fn(config, trace, change, early_exit)
+    ep = episode_fn(config, trace, change, early_exit, EPISODES_AXIS)
     pa = 0 if plant_batched else None
     extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None, "budget": None,  # lookahead: tracking only
                   **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
-    return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes)))
+    return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes), axis_name=EPISODES_AXIS))
 
 
 compiled_chunk.cache_info = _compiled_chunk.cache_info  # one key per program, however the call is written
