@@ -25,11 +25,9 @@ from scipy.spatial.transform import Rotation
 
 import kmfjax.dq as kd
 from kmfjax.sim import robots
-from kmfjax.sim.plant import (PlantConfig, actuate, make_plant, observe, poses_at, reset, unobserved,
-                              settled_jacobian)
+from kmfjax.sim.plant import PlantConfig, actuate, make_plant, observe, poses_at, reset, settled_jacobian
 from kmfjax.sim.robots.robot import _measured_tendon_assignment, settle_host
 from kmfjax.sim.robots.tdcr import TDCRSpec, _angle, mjcf_from_tdcr, parse_tdcr
-from conftest import assert_same_bits
 
 # C MuJoCo settle length for "at equilibrium": the designed settle rate is stiffness / damping = 5 /s, and
 # the timesteps are 0.15 s (the default and the built-ins): 600 steps are 90 s, e^-450 of the initial motion.
@@ -380,21 +378,31 @@ def test_mjx_matches_c_mujoco_float32(tdcr2, qs):
     np.testing.assert_allclose(np.asarray(kd.dq_canonical(P)), np.asarray(kd.dq_canonical(want)), atol=1e-5)
 
 
-def test_an_unobserved_start_settled_by_the_opening_step_is_reset_bit_for_bit(tdcr2, qs):
-    """The engine's opening iteration on the quasi-static plant: ``actuate(unobserved(q), 0, opening=True)``
-    settles for ``reset``'s budget and counts no unsettled step: it is ``reset(q)`` to the bit, clipping
-    included (so the episode program holds the settle's physics once)."""
+def test_a_quasi_static_reset_is_the_opening_iteration_in_actuates_program(tdcr2, qs):
+    """``reset`` on the quasi-static plant is the engine's opening iteration (``actuate`` from ``unobserved``
+    by zero, with ``opening``): one compiled settle serves both. Its commands are clipped to the ranges, it
+    counts no unsettled step, and its settle has reset's budget (HOME_FACTOR times ``substeps``), checked
+    against C MuJoCo in the transient, where one step more or fewer shows."""
+    from kmfjax.sim import plant as plant_module
+    from kmfjax.sim.quasistatic import HOME_FACTOR
+
     rng = np.random.default_rng(3)
     lo, hi = tdcr2.joint_range.T
+    actuate(qs, reset(qs, jnp.asarray(tdcr2.home, jnp.float32)), jnp.zeros(6, jnp.float32))
+    programs = plant_module._actuate._cache_size()
     for q in [tdcr2.home, *rng.uniform(lo - 0.1, hi + 0.1, (2, 6))]:  # some beyond the ranges
-        q = jnp.asarray(q, jnp.float32)
-        want, got = reset(qs, q), actuate(qs, unobserved(qs, q), jnp.zeros(6, jnp.float32), opening=True)
-        for name in ("qpos", "qvel", "site_xpos", "site_xmat"):
-            # A GPU: within 1e-6 (an H100 gave 1.2e-7, float32's roundoff over the settle's steps).
-            assert_same_bits(np.asarray(getattr(got.data, name)), np.asarray(getattr(want.data, name)),
-                             gpu_atol=1e-6, err_msg=name)
-        np.testing.assert_array_equal(np.asarray(got.command), np.asarray(want.command))
-        assert int(got.unsettled) == int(want.unsettled) == 0
+        s = reset(qs, jnp.asarray(q, jnp.float32))
+        np.testing.assert_array_equal(np.asarray(s.command), np.clip(q, lo, hi).astype(np.float32))
+        assert int(s.unsettled) == 0 and np.abs(np.asarray(s.data.qvel)).max() < 1e-3
+    assert plant_module._actuate._cache_size() == programs  # reset compiled nothing of its own
+    u = np.clip(tdcr2.home + HOME_B, lo, hi)
+    s = reset(_exact(qs, 1), jnp.asarray(u, jnp.float32))  # exactly HOME_FACTOR steps from straight
+    # From straight the step-to-step motion falls below 1e-5 m after about 8 steps (C MuJoCo: 9.5e-6 from
+    # the 7th to the 8th); float32 MJX is within 1e-7 of it there.
+    for steps, close in ((HOME_FACTOR, True), (HOME_FACTOR - 1, False), (1, False)):
+        c = settle_host(tdcr2.model, u, steps)
+        gap = np.abs(_poses(s.data, tdcr2.site_ids)[0] - _poses(c, tdcr2.site_ids)[0]).max()
+        assert (gap < 3e-6) == close, (steps, gap)
 
 
 def test_actuate_counts_unsettled_steps(tdcr2, qs):

@@ -282,16 +282,21 @@ def _start(plant: Plant, q0):  # fresh MJX data, and q0 (default zeros) clipped 
     return data, jnp.clip(q0, plant.joint_range[:, 0], plant.joint_range[:, 1])
 
 
-@jax.jit
 def reset(plant: Plant, q0=None) -> PlantState:
     """The plant at joint vector ``q0 (m,)`` (default zeros), at rest, commands = ``q0``. Quasi-static mode:
     ``q0`` is the actuator command, and the robot settles under it from its straight pose (for up to
-    ``quasistatic.HOME_FACTOR`` times ``substeps`` steps)."""
-    data, q0 = _start(plant, q0)
+    ``quasistatic.HOME_FACTOR`` times ``substeps`` steps): that is the engine's opening iteration,
+    ``actuate(plant, unobserved(plant, q0), 0, opening=True)``, and it runs as one (one compiled settle
+    serves ``reset`` and ``actuate``)."""
     if plant.mode == "quasistatic":
-        data, _ = quasistatic.settle(plant.model, data, q0, quasistatic.HOME_FACTOR * plant.substeps,
-                                     plant.settle_tol)
-        return PlantState(data=data, command=q0, unsettled=_zero_count())
+        start = unobserved(plant, q0)
+        return _actuate(plant, start, np.zeros(start.command.shape, start.command.dtype), True)
+    return _reset(plant, q0)
+
+
+@jax.jit
+def _reset(plant: Plant, q0=None) -> PlantState:
+    data, q0 = _start(plant, q0)
     data = _kinematics(plant, data, q0)
     if plant.mode == "dynamic":
         data = data.replace(ctrl=q0.astype(data.ctrl.dtype))
@@ -320,14 +325,19 @@ def observe(plant: Plant, state: PlantState) -> jax.Array:
     return dq_from_mujoco(d.site_xpos[plant.site_ids], d.site_xmat[plant.site_ids])
 
 
-@jax.jit
 def actuate(plant: Plant, state: PlantState, b: jax.Array, opening=False) -> PlantState:
     """Apply an increment ``b (m,)`` of joint-position commands (torque in pulse mode).
 
     Increments of joints that are not enabled are dropped; commands are
     clipped to the joint ranges. ``opening`` (bool, may be traced): the engine's opening iteration from
     ``unobserved``: a quasi-static settle then has ``reset``'s budget and counts no unsettled step.
+    It is always data: a call with it and one without share one compiled program.
     """
+    return _actuate(plant, state, b, opening)
+
+
+@jax.jit
+def _actuate(plant: Plant, state: PlantState, b: jax.Array, opening) -> PlantState:
     b = jnp.asarray(b, state.command.dtype) * plant.enabled.astype(state.command.dtype)
     data = state.data
     if plant.mode == "pulse":
