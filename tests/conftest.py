@@ -154,7 +154,8 @@ def _multirun(overrides, sweep_dir):
 # modules whose tests each compile their own configuration. The experiment and
 # notebook tests share the session's runs.
 _SPLIT_MODULES = {"test_engine"}
-_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs", "test_continuum": "runs", "test_tracking": "runs"}
+_GROUPS = {"test_notebooks": "runs", "test_experiment": "runs", "test_continuum": "runs", "test_tracking": "runs",
+           "test_render": "runs"}
 
 
 # The longest groups first, so that the workers finish together (measured: each baseline
@@ -222,7 +223,7 @@ def continuum_run(runs_root):
     return _single_run(runs_root / "continuum", CONTINUUM)
 
 
-#: The default suite's one tracking run (tests/test_tracking.py, notebook 07): KMF following a 10 cm circle at
+#: The default suite's one tracking run (tests/test_tracking.py, test_render.py, notebook 07): KMF following a 10 cm circle at
 #: continuum9's tip, 8 paths, the experiment's own budget (250), traced.
 TRACKING = ["experiment=tracking", "controller=kmf", "task=circle", "scenario=nominal", "episodes=8",
             "engine.chunk_size=8", "engine.trace=true", "progress=false"]

@@ -223,19 +223,11 @@ def test_the_mujoco_backend_draws_a_tdcr_where_egl_is_available(tdcr_run):
     assert out["n"] == len(TDCR_COMMANDS) + 1 and min(out["magenta"]) > 0 and out["changed"] > 0.001
 
 
-# A tracking run (a moving target): a small traced KMF circle run, 2 paths, 30 frames.
-TRACKING = ["experiment=tracking", "controller=kmf", "task=circle", "episodes=2", "budget=30", "engine.chunk_size=2",
-            "engine.trace=true", "progress=false"]
-
-
+# A tracking run (a moving target): the session's traced KMF circle run (conftest's TRACKING, 8 paths of 250
+# steps), shared with the tracking and notebook tests (the same xdist group), so its programs compile once.
 @pytest.fixture(scope="module")
-def moving_run(tmp_path_factory):
-    from kmfjax.app import experiment
-    from kmfjax.app.cli import compose
-
-    out = tmp_path_factory.mktemp("render_tracking") / "tracking"
-    experiment.run(compose(TRACKING), out)
-    return out
+def moving_run(tracking_run):
+    return tracking_run
 
 
 def _centroid(frame, rgb, tol=8):
