@@ -61,11 +61,12 @@ def _mjx_under(static, function: str) -> int:
 
 
 def test_an_episode_program_on_the_kinematic_plant_holds_mjx_kinematics_once():
+    actuate, reset = "plant:_actuate", "plant:_reset"  # the jitted bodies of plant.actuate and plant.reset
     static = _episode_jaxpr("kinematic")
-    assert _mjx_under(static, "plant:actuate") > 0
-    assert _mjx_under(static, "plant:reset") == 0
+    assert _mjx_under(static, actuate) > 0
+    assert _mjx_under(static, reset) == 0
     # The dynamic plant still starts from reset (its physics steps cannot make the start pose).
-    assert _mjx_under(_episode_jaxpr("dynamic"), "plant:reset") > 0
+    assert _mjx_under(_episode_jaxpr("dynamic"), reset) > 0
 
 
 def test_the_target_draw_holds_mjx_kinematics_once():

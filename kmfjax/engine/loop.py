@@ -17,7 +17,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["episode_loop"]
+__all__ = ["episode_loop", "EPISODES_AXIS"]
+
+#: The name of the episodes' ``vmap`` axis in the engine's program (``rollout.compiled_chunk``).
+EPISODES_AXIS = "episodes"
 
 
 def episode_loop(body, init, first: int, length: int, finished=None, axis_name=None):

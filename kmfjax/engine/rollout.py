@@ -49,7 +49,7 @@ from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, orac
 from kmfjax.control.registry import build, spec_of
 from kmfjax.engine.traced import numbers, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
-from kmfjax.engine.loop import episode_loop
+from kmfjax.engine.loop import EPISODES_AXIS, episode_loop
 from kmfjax.engine.config import (SETTLE_STEPS, EngineConfig, chunk_bucket, n_iterations, program_config,  # noqa: F401  (part of
                                   scan_length, with_budget)  # this module's API)
 from kmfjax.sim.targets import Task
@@ -219,15 +219,10 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     return run
 
 
-#: The name of the episodes' ``vmap`` axis in ``compiled_chunk``'s program.
-EPISODES_AXIS = "episodes"
-
-
-def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False,
-                   early_exit: bool = True):
-    """The jitted, vmapped episode program of ``config`` (``episode_fn``), memoised per (config, trace,
-    batched plant, change, early exit): ``fn(plant, tasks, keys, S, model, extra)``. ``compiled_chunk.cache_info()``
-    tells how many configurations this process has built programs for."""
+def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False, early_exit: bool = True):
+    """The jitted, vmapped (over ``EPISODES_AXIS``) episode program of ``config`` (``episode_fn``), memoised per
+    (config, trace, batched plant, change, early exit): ``fn(plant, tasks, keys, S, model, extra)``.
+    ``compiled_chunk.cache_info()`` tells how many configurations this process has built programs for."""
     return _compiled_chunk(config, bool(trace), bool(plant_batched), bool(change), bool(early_exit))
 
 
