@@ -4,8 +4,14 @@ An episode that has finished (its controller stopped, its plant failed, or it is
 scan) changes nothing from then on: ``kmfjax.control.bookkeeping.episode_step`` holds a stopped
 controller's state, and the engine then neither commands nor moves the plant. Its results are those of
 the step it finished at, so a loop may end there. Under ``vmap`` a ``while_loop`` runs until every episode
-of the batch has finished, holding those that have: a batch that stops at step 25 of a budget of 150 runs
-25 steps, not 150. Each step is the scan's own step, so the results are the scan's to the bit on the CPU.
+of the batch has finished: a batch that stops at step 25 of a budget of 150 runs 25 steps, not 150. Each
+step is the scan's own step, so the results are the scan's to the bit on the CPU.
+
+Given the ``vmap`` axis's name (``axis_name``; the engine's is ``EPISODES_AXIS``), the loop asks once for
+the whole axis whether every episode has finished, so the loop itself is not batched, and an episode that
+has finished takes the body's own steps (which hold it). Without it, JAX batches a loop whose condition
+differs per episode: a select between the old and the new value of every part of the carry on every
+trip, and the body traced again to find which parts are batched (the same results, a larger program).
 
 Where steps matter after the stop, the scan stays: per-step traces, tracking (a path goes on after the
 stop), a plant that settles after it (dynamic), and a mid-episode change (the controller's memory may be

@@ -1,4 +1,4 @@
-"""The batched episode engine: ``lax.scan`` over steps, ``vmap`` over episodes.
+"""The batched episode engine: a loop over steps (``kmfjax.engine.loop``), ``vmap`` over episodes.
 
 ``run_episodes`` runs one controller configuration on a batch of tasks:
 
