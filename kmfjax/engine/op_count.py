@@ -84,9 +84,10 @@ def _trips(eqn) -> int:
 
 def loop_trips(jaxpr) -> tuple[int | None, int]:
     """``(length, trips)`` of ``jaxpr``'s outermost loop (an episode program's loop over steps): its length
-    (trips, for a ``scan``; ``None`` for a ``while``, whose trips are data: ``kmfjax.engine.loop``) and the trips of the loops nested in one of its trips, multiplied out (a ``while``
-    counts one trip; an unrolled scan none, its body's loops as often as it is unrolled). The same on every
-    platform: what a GPU launches per step grows with it (``launches`` counts the kernels themselves)."""
+    (trips, for a ``scan``; ``None`` for a ``while``, whose trips are data: ``kmfjax.engine.loop``) and the
+    trips of the loops nested in one of its trips, multiplied out (a ``while`` counts one trip; an unrolled
+    scan none, its body's loops as often as it is unrolled). The same on every platform: what a GPU
+    launches per step grows with it (``launches`` counts the kernels themselves)."""
 
     def inner(j) -> int:
         total = 0
