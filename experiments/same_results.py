@@ -56,6 +56,8 @@ RUNS = {
     "kmf_tdcr2": ["experiment=continuum", "controller=kmf", "robot=tdcr2", "scenario=nominal"],
     "broyden_tdcr2": ["experiment=continuum", "controller=broyden", "robot=tdcr2", "scenario=nominal"],
     "kmf_circle": ["experiment=tracking", "controller=kmf", "task=circle", "scenario=nominal"],
+    "dls_tdcr2": ["experiment=continuum", "controller=dls", "robot=tdcr2", "scenario=nominal"],
+    "kmf_pulse": ["experiment=compare", "controller=kmf", "robot.actuator=motor", "plant.mode=pulse"],
 }
 
 #: Columns that hold times (they differ between any two runs).

@@ -153,10 +153,11 @@ def test_modules_are_small_or_say_why(path):
     assert f"Longer than {MAX_LINES} lines" in doc, f"{_name(path)} has {lines} lines and no reason in its docstring"
 
 
-#: The plant's modes. Outside the plant's module no code names one: the rest of the house asks the plant
-#: what the mode means (``Plant.settles``, ``Plant.command_is_pose``), so a new mode touches the plant alone.
+#: The plant's modes. Outside the plant modes' own modules (``kmfjax/sim/plants/``) no code names one: the rest of
+#: the house asks the mode (``Plant.kind``: ``settles``, ``command_is_pose``, ``trace_columns``, ...), so a new mode
+#: is a module of its own.
 PLANT_MODES = {"kinematic", "dynamic", "pulse", "quasistatic"}
-PLANT_MODULES = {"sim/plant.py"}
+PLANT_MODULES = {f"sim/plants/{m}.py" for m in PLANT_MODES}
 
 
 def _mode_strings(path: Path) -> list[int]:
@@ -172,6 +173,6 @@ def _mode_strings(path: Path) -> list[int]:
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PKG)))
 def test_no_module_but_the_plants_names_a_plant_mode(path):
     if str(path.relative_to(PKG)) in PLANT_MODULES:
-        assert _mode_strings(path), "the plant's module names its modes"  # the checker still finds them
+        assert _mode_strings(path), "a mode's module names its mode"  # the checker still finds them
         return
     assert not _mode_strings(path), f"{_name(path)} names a plant mode at lines {_mode_strings(path)}"

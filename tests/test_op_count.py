@@ -61,7 +61,7 @@ def _mjx_under(static, function: str) -> int:
 
 
 def test_an_episode_program_on_the_kinematic_plant_holds_mjx_kinematics_once():
-    actuate, reset = "plant:_actuate", "plant:_reset"  # the jitted bodies of plant.actuate and plant.reset
+    actuate, reset = "protocol:_actuate", "protocol:_reset"  # the jitted bodies of plant.actuate and plant.reset
     static = _episode_jaxpr("kinematic")
     assert _mjx_under(static, actuate) > 0
     assert _mjx_under(static, reset) == 0

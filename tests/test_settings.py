@@ -54,7 +54,7 @@ def _defaults(cls) -> dict:
 GROUP = object()
 #: (schema, the dataclasses it mirrors, the dataclasses' fields it leaves out, its own keys and their defaults)
 PAIRS = {
-    "plant": (schema.PlantSchema, [PlantConfig], (), {}),
+    "plant": (schema.PlantSchema, [PlantConfig], (), {"module": None}),
     "regression": (schema.RegressionSchema, [RegressionConfig], (), {}),
     # change_step and reset_memory are the scenario's keys; chunk_size null: the backend's default
     "engine": (schema.EngineSchema, [EngineConfig], ("change_step", "reset_memory", "chunk_size"),
@@ -143,7 +143,7 @@ def test_the_literal_helper_reads_the_choices_from_the_hints():
 
 
 #: Every config with Literal fields and the prefix of its keys.
-LITERAL_CONFIGS = [(KMFConfig, "controller"), (RegressionConfig, "regression"), (PlantConfig, "plant"),
+LITERAL_CONFIGS = [(KMFConfig, "controller"), (RegressionConfig, "regression"),
                    (EngineConfig, "engine"), (TaskSettings, "task"), (RunSettings, "")]
 
 
@@ -160,6 +160,20 @@ def test_every_config_refuses_a_bad_choice_with_the_helpers_message(cls, prefix)
         shown = [c for c in allowed if c is not None]
         assert str(e.value).startswith(f"{key} must be one of {shown}"), str(e.value)
         assert "\n" not in str(e.value)
+
+
+def test_the_plant_modes_are_the_registrys_and_a_bad_one_is_refused_in_one_line():
+    """``plant.mode`` is not a ``Literal``: its choices are the registered plant modes (``kmfjax.sim.plants``)."""
+    from kmfjax.sim.plants import plant_modes
+    assert "mode" not in literal_choices(PlantConfig)
+    assert set(plant_modes()) >= {"kinematic", "dynamic", "pulse", "quasistatic"}
+    with pytest.raises(ValueError) as e:
+        PlantConfig(mode="kinematc")
+    assert str(e.value) == (f"plant.mode must be one of {list(plant_modes())}, got 'kinematc' "
+                            "(did you mean 'kinematic'?)")
+    with pytest.raises(ConfigError, match=r"^plant\.mode must be one of \['kinematic', 'dynamic', 'pulse', "
+                                          r"'quasistatic'.*\], got 'warp'$"):
+        experiment.plan(compose([*BASE, "plant.mode=warp"]))
 
 
 def test_a_bad_choice_from_the_command_line_names_the_key_and_the_choices():

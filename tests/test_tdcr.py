@@ -326,7 +326,7 @@ def _mjx_vs_c(robot, plant):
     """``[(mjx_pos, mjx_mat, c_pos, c_mat, mjx_state)]`` after reset at home (800 steps) and after
     actuate with HOME_B for 1 step (a transient: the step count matters) then 100 more (settled), and
     C MuJoCo's poses 2 steps after the command change (one step more than the transient stage)."""
-    from kmfjax.sim.quasistatic import HOME_FACTOR
+    from kmfjax.sim.plants.settle import HOME_FACTOR
 
     ids = robot.site_ids
     out = []
@@ -388,8 +388,8 @@ def test_a_quasi_static_reset_is_the_opening_iteration_in_actuates_program(tdcr2
     by zero, with ``opening``): one compiled settle serves both. Its commands are clipped to the ranges, it
     counts no unsettled step, and its settle has reset's budget (HOME_FACTOR times ``substeps``), checked
     against C MuJoCo in the transient, where one step more or fewer shows."""
-    from kmfjax.sim import plant as plant_module
-    from kmfjax.sim.quasistatic import HOME_FACTOR
+    from kmfjax.sim.plants import protocol as plant_module
+    from kmfjax.sim.plants.settle import HOME_FACTOR
 
     rng = np.random.default_rng(3)
     lo, hi = tdcr2.joint_range.T

@@ -97,6 +97,15 @@ def _fail(key: str, msg: str):
     raise ConfigError(f"{key}: {msg}")
 
 
+def _import_module(key: str, module, what: str) -> None:
+    """Import ``module`` (if set), the module that registers ``what`` (a controller or a plant of one's own)."""
+    if module:
+        try:
+            importlib.import_module(str(module))
+        except ImportError as e:
+            _fail(key, f"cannot import {module!r} (the module that registers {what}): {e}")
+
+
 def _wrap(key: str, fn, *args, **kwargs):
     """Call ``fn``; a ``ValueError`` becomes a ``ConfigError`` that starts with ``key``."""
     try:
@@ -161,7 +170,9 @@ def plan(cfg) -> Plan:
     scenario = _wrap("scenario", settings_of, ScenarioSettings, config["scenario"])
     engine = _engine_config(config["engine"], scenario)
     _wrap("engine.devices", episode_devices, engine.devices)
-    plant_cfg = _wrap("plant", PlantConfig, **config["plant"])
+    plant_node = dict(config["plant"])
+    _import_module("plant.module", plant_node.pop("module", None), f"plant mode {plant_node.get('mode')!r}")
+    plant_cfg = _wrap("plant", PlantConfig, **plant_node)
 
     spec = {k: v for k, v in config["robot"].items() if v is not None}
     true_spec = _changed_spec(spec, scenario)
@@ -256,12 +267,7 @@ def _controller_config(cfg):
     name = c.pop("name", None)
     c.pop("label", None)
     module = c.pop("module", None)
-    if module:
-        try:
-            importlib.import_module(str(module))
-        except ImportError as e:
-            _fail("controller.module", f"cannot import {module!r} (the module that registers controller "
-                                       f"{name!r}): {e}")
+    _import_module("controller.module", module, f"controller {name!r}")
     try:
         spec = registry.get(str(name))
     except KeyError:

@@ -101,7 +101,7 @@ def _episode(run_dir: Path, episode: int, cell: int):
     start = target_q if centre else np.asarray(robot.home, float)
     if robot.drives == "tendons":  # commands are not a pose: the traced backbone (qpos*)
         from kmfjax.app import render_tdcr
-        from kmfjax.sim.quasistatic import HOME_FACTOR
+        from kmfjax.sim.plants.settle import HOME_FACTOR
 
         q, target_q = render_tdcr.episode_qpos(robot, per_step, T, start, target_q,
                                                HOME_FACTOR * p.plant.substeps, run_dir)

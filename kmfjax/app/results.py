@@ -25,7 +25,8 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
     ``discovery_steps``, ``failure_reason`` (``episode.REASONS``: none, budget, numerical,
     tracker, unsettled),
     ``final_dist_<i>`` per control point, ``final_dist_max``, ``final_q<j>`` (joint
-    positions at the end, for plots), ``wall_s``, plus
+    positions at the end, for plots), the plant mode's own (``PlantMode.result_columns``: a quasi-static
+    plant's ``unsettled_steps``), ``wall_s``, plus
     one constant column per ``meta`` item (experiment, robot, seed, ...).
     """
     B = len(results["success"])
@@ -47,8 +48,12 @@ def episodes_frame(results: Mapping[str, np.ndarray], meta: Mapping | None = Non
         fq = np.asarray(results["final_q"])
         for j in range(fq.shape[1]):
             df[f"final_q{j}"] = fq[:, j]
-    if "unsettled_steps" in results:  # quasi-static plants: steps where the robot did not settle
-        df["unsettled_steps"] = np.asarray(results["unsettled_steps"], int)
+    from kmfjax.sim.plants import result_columns  # here: reading results needs no MJX
+
+    for key in result_columns():  # the plant modes' own (a quasi-static plant's unsettled_steps)
+        if key in results:
+            v = np.asarray(results[key])
+            df[key] = v.astype(int) if np.issubdtype(v.dtype, np.integer) else v
     if "wall_s" in results:
         df["wall_s"] = np.asarray(results["wall_s"])
     for k, v in (meta or {}).items():

@@ -181,8 +181,9 @@ def _schema_of(cls, name: str, drop=(), extra=()):
     return _make_schema(name, [*extra, *_fields_of(cls, drop)], cls.__doc__)
 
 
-#: ``kmfjax.sim.plant.PlantConfig``; ``None`` keeps the robot's MJCF value.
-PlantSchema = _schema_of(PlantConfig, "PlantSchema")
+#: ``kmfjax.sim.plant.PlantConfig``; ``None`` keeps the robot's MJCF value. ``module``: a Python module to import
+#: before the plan, which registers a plant mode of one's own (``kmfjax.sim.plants.register_plant``).
+PlantSchema = _schema_of(PlantConfig, "PlantSchema", extra=[("module", Optional[str], field(default=None))])
 #: ``kmfjax.sim.robots.registry.RobotSpec``: a robot spec, one of ``dh``, ``snake``, ``tdcr`` or ``mjcf``.
 RobotSchema = _schema_of(RobotSpec, "RobotSchema")
 #: Keys every controller node has beside its settings: ``name`` (the registered controller), ``label``

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from kmfjax.control.registry import Aux
-from kmfjax.sim.plant import Plant, jacobian, joint_positions, settled_jacobian
+from kmfjax.sim.plant import Plant
 
 __all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux", "episode_devices"]
 
@@ -70,21 +70,17 @@ def check_targets(targets, atol: float = 1e-3) -> None:
                          f"({int(bad.sum())} bad target(s) in all)")
 
 
-def _model_jacobian(model: Plant, q):
-    """The model's task Jacobian ``(6 n, m)`` at ``q``, zero for the joints it does not enable (``Aux.jacobian``)."""
-    return jacobian(model, q) * model.enabled.astype(q.dtype)[None, :]
-
-
 def model_aux(plant: Plant, model: Plant, ps) -> Aux:
-    """What a model-based controller is given: the joints and the model's Jacobian there. On a quasi-static
-    plant: the actuator command and the model's Jacobian of the settled poses from the true state
-    (``kmfjax.sim.plant.settled_jacobian``: finite differences through the model's settle)."""
-    if not plant.command_is_pose:
-        def settled(u):
-            return settled_jacobian(model, ps, u) * model.enabled.astype(u.dtype)[None, :]
+    """What a model-based controller is given: the plant mode's ``model_input`` (the joints; on a quasi-static
+    plant the actuator command) and the model's Jacobian there, zero for the joints it does not enable (the
+    mode's ``model_jacobian``; on a quasi-static plant that of the settled poses from the true state, by finite
+    differences through the model's settle)."""
+    kind = plant.kind
 
-        return Aux(ps.command, model, settled)
-    return Aux(joint_positions(plant, ps), model, functools.partial(_model_jacobian, model))
+    def jac(u):
+        return kind.model_jacobian(model, ps, u) * model.enabled.astype(u.dtype)[None, :]
+
+    return Aux(kind.model_input(plant, ps), model, jac)
 
 
 def episode_devices(devices: int) -> list:

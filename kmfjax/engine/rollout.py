@@ -43,7 +43,7 @@ from kmfjax.engine import program_store
 from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
-from kmfjax.sim.plant import OPENING_MODES, Plant, actuate, joint_positions, observe, reset, unobserved
+from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, spec_of
@@ -96,7 +96,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         # that actuates by zero, computing the start pose with the loop's own kinematics (or settle), and whose
         # controller step is discarded: MJX's kinematics (the settle's physics step) is then compiled once in
         # the program, not twice (reset and actuate). The other plants start from ``reset``.
-        lead = plant.mode in OPENING_MODES
+        lead = plant.kind.opening
         ps = unobserved(plant, task.start_q) if lead else reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
@@ -165,8 +165,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
                        "phase": jnp.where(fault, DONE, info["phase"]).astype(jnp.int32),
                        "q": joint_positions(pl, ps), "b": b, "lost": lost, "obs": obs,
                        "true_dist": true_dist}
-                if not plant.command_is_pose:  # the backbone, for pictures
-                    out["qpos"] = ps.data.qpos
+                out.update(plant.kind.trace_columns(pl, ps))  # the mode's own (a tendon robot's backbone)
                 if tracking:  # the path and the true poses, for pictures
                     out["target"], out["pose"] = want, true_obs.astype(want.dtype)
             return (ps, cs_new, left, fault, at_stop), out
@@ -206,8 +205,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
             "final_q": joint_positions(plant, ps),
             "S": S,  # the oracle's; a controller that finds its own reports it (KMF's probe discovery)
         }
-        if not plant.command_is_pose:  # the settles that did not finish
-            res["unsettled_steps"] = ps.unsettled
+        res.update(plant.kind.results(plant, ps))  # the mode's own (the settles that did not finish)
         if ctrl.report is not None:
             res.update(ctrl.report(cs))
         if tracking:

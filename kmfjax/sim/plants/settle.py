@@ -11,7 +11,7 @@ episode of the batch has settled; an episode that settled earlier no longer chan
 ``settled_jacobian`` is the true model's Jacobian of the settled control-point poses with respect to
 the actuators, by forward finite differences through the settle (from the current state, a fixed
 number of steps for every column, so the columns see the same residual motion): what the model-based
-DLS baseline uses on such a robot. ``kmfjax.sim.plant`` calls these; they take an ``mjx.Model`` and
+DLS baseline uses on such a robot. ``kmfjax.sim.plants.quasistatic`` calls these; they take an ``mjx.Model`` and
 ``mjx.Data``, not a ``Plant``.
 """
 
@@ -61,7 +61,7 @@ def settled_jacobian(model, data, ctrl, ctrl_range, site_ids, steps):
     """``(6 n, m)``: d(settled pose)/d(command) at command ``ctrl (m,)`` from the state ``data``.
 
     Rows per point: d(position)/du (3) and the world-frame rotation vector per unit command (3), as
-    ``kmfjax.sim.plant.jacobian``'s. Column ``j`` settles ``steps`` steps from ``data`` with command
+    ``kmfjax.sim.plants.protocol.jacobian``'s. Column ``j`` settles ``steps`` steps from ``data`` with command
     ``ctrl + h_j e_j`` and with ``ctrl``, and divides the difference by ``h_j = FD_STEP * width_j`` (``-h_j``
     where ``+h_j`` would leave the range).
     """
