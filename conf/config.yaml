@@ -1,4 +1,4 @@
-# The run config. Every key is declared in kmfjax/app/schema.py (RunSchema): a typo or
+# The run config. Every key is declared in kmfjax/app/config/schema.py (RunSchema): a typo or
 # a wrong type fails at start-up with Hydra's message. Choose an experiment (conf/experiment/*.yaml) with
 # `experiment=table2|table4|robustness|smoke|compare|noise_sweep|far|continuum|continuum_points|tracking|tracking_points`;
 # compare, noise_sweep, far, continuum, tracking and tracking_points are sweeps (`kmfjax -m experiment=...`); see conf/README.md.

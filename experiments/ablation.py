@@ -77,7 +77,7 @@ def run(args) -> None:
 
 
 def combine(out: Path, labels) -> pd.DataFrame:
-    from kmfjax.app.results import load
+    from kmfjax.app.store.results import load
 
     frames = []
     for label in labels:

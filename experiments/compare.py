@@ -16,7 +16,7 @@ import argparse
 import pandas as pd
 
 from kmfjax.analysis.compare import comparison_table, wide_table
-from kmfjax.app.results import load
+from kmfjax.app.store.results import load
 
 
 def main(argv=None):

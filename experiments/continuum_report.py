@@ -24,7 +24,7 @@ import pandas as pd
 
 from kmfjax.analysis.paper import cell_stats, censored_steps
 from kmfjax.analysis.stats import paired_comparison
-from kmfjax.app.results import load
+from kmfjax.app.store.results import load
 
 KEYS = ["robot", "scenario", "sigma", "budget"]
 

@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 
 from kmfjax.analysis.stats import paired_comparison, wilson_interval
-from kmfjax.app.results import load
-from kmfjax.app.show import group_keys
+from kmfjax.app.store.results import load
+from kmfjax.app.view.show import group_keys
 
 
 def _q(x) -> str:

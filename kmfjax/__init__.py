@@ -37,9 +37,9 @@ _LAZY = {
     "run": ("kmfjax.app.experiment", "run"),
     "run_experiment": ("kmfjax.app.experiment", "run"),
     "ensure_run": ("kmfjax.app.cli", "ensure_run"),
-    "load": ("kmfjax.app.results", "load"),
-    "jobs": ("kmfjax.app.job_status", "jobs"),
-    "ConfigError": ("kmfjax.app.schema", "ConfigError"),
+    "load": ("kmfjax.app.store.results", "load"),
+    "jobs": ("kmfjax.app.store.job_status", "jobs"),
+    "ConfigError": ("kmfjax.app.config.schema", "ConfigError"),
     # the layers and the modules beside them
     "control": ("kmfjax.control", None),
     "sim": ("kmfjax.sim", None),

@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import kmfjax
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 from kmfjax.analysis.paper import censored_steps, format_table, paper_table, points_table
 
 DATA, EPISODES = parameters(DATA=DATA, EPISODES=EPISODES).values()

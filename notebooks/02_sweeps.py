@@ -37,7 +37,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 import kmfjax
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 from kmfjax.analysis.paper import cell_stats
 
 DATA, EPISODES, SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP).values()

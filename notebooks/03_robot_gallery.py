@@ -35,7 +35,7 @@ import numpy as np
 
 import kmfjax
 from kmfjax.sim import robots
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 
 DATA, EPISODES, SHOW = parameters(DATA=DATA, EPISODES=EPISODES, SHOW=SHOW).values()
 size = [] if EPISODES is None else [f"episodes={int(EPISODES)}"]
@@ -88,12 +88,12 @@ plt.show()
 # %% [markdown]
 # ## One episode as a filmstrip
 #
-# The Table 4 run is traced (`engine.trace=true`), so `kmfjax.app.render` can draw any of its
+# The Table 4 run is traced (`engine.trace=true`), so `kmfjax.app.view.render` can draw any of its
 # episodes frame by frame (`kmfjax-render RUN_DIR --episode N --cell C` writes the GIF): here
 # six frames of the first episode of task 3 with three points, from the start to the stop.
 
 # %%
-from kmfjax.app import render
+from kmfjax.app.view import render
 
 ep = t4.query("task == 'table4_task3' and n_points == 3").iloc[0]
 frames = render.frames(Path(DATA) / "table4", episode=int(ep["episode"]), cell=int(ep["cell"]), size=(240, 200))

@@ -36,7 +36,7 @@ import numpy as np
 
 import kmfjax
 from kmfjax.analysis.compare import comparison_table, wide_table
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 
 DATA, EPISODES, SWEEP, NOISE_SWEEP = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP,
                                                 NOISE_SWEEP=NOISE_SWEEP).values()

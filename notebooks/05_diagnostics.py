@@ -16,7 +16,7 @@
 # # Why an episode fails: the controller's own traces
 #
 # A traced run (`engine.trace=true`) writes, per episode, step and control point, what the
-# controller saw and decided (`steps.parquet`, see `kmfjax.app.results.steps_frame`): the observed
+# controller saw and decided (`steps.parquet`, see `kmfjax.app.store.results.steps_frame`): the observed
 # and the true distance to the target, the phase (exploration, exploitation, hold), the
 # discrepancy ("surprise") of the last exploitation step against its threshold, the regression's
 # residual, the joint-step bound in use (the trust region), the memory's occupancy and where the
@@ -36,7 +36,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 import kmfjax
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 
 DATA, RUN, OVERRIDES, EPISODES = parameters(DATA=DATA, RUN=RUN, OVERRIDES=OVERRIDES, EPISODES=EPISODES).values()
 run_dir = kmfjax.ensure_run(Path(DATA) / RUN, [*OVERRIDES, f"episodes={int(EPISODES)}"])

@@ -38,7 +38,7 @@ import pandas as pd
 
 import kmfjax
 from kmfjax.analysis.paper import cell_stats
-from kmfjax.app.notebook import parameters, save_figure
+from kmfjax.app.view.notebook import parameters, save_figure
 from kmfjax.sim import robots
 from kmfjax.sim.robots.robot import settle_host
 

@@ -18,7 +18,7 @@
 # Reads a tracking run (`kmfjax experiment=tracking controller=kmf task=circle`: the tip of continuum9
 # follows a 10 cm circle at 2 mm per frame, its orientation held, `budget` frames with no stop on
 # success), or the whole `tracking` multirun (`MULTIRUN = True`: controllers x paths x scenarios), and
-# shows per group the tracking table (`kmfjax.app.show_tracking.tracking_table`, as `kmfjax-show` prints
+# shows per group the tracking table (`kmfjax.app.view.show_tracking.tracking_table`, as `kmfjax-show` prints
 # it: lock-on, then the tip's RMSE after lock-on), the tip's position error against the frame (median
 # and quartiles), and for traced runs the desired and followed paths of the tip in 3D, and the
 # per-episode tip RMSE. Where the run is missing under `DATA` it is run first (1,000 paths at full size;
@@ -40,9 +40,9 @@ import pandas as pd
 from matplotlib.ticker import MaxNLocator
 
 import kmfjax
-from kmfjax.app.notebook import parameters, save_figure
-from kmfjax.app.show import group_keys
-from kmfjax.app.show_tracking import tracking_table
+from kmfjax.app.view.notebook import parameters, save_figure
+from kmfjax.app.view.show import group_keys
+from kmfjax.app.view.show_tracking import tracking_table
 
 DATA, EPISODES, SWEEP, MULTIRUN, PATHS = parameters(DATA=DATA, EPISODES=EPISODES, SWEEP=SWEEP, MULTIRUN=MULTIRUN,
                                                     PATHS=PATHS).values()

@@ -19,10 +19,10 @@ from conftest import SMALL
 
 from kmfjax.app import cli
 from kmfjax.app.cli import compose
-from kmfjax.app.plan import CHUNK_SIZES, default_chunk_size, plan
+from kmfjax.app.config.plan import CHUNK_SIZES, default_chunk_size, plan
 from kmfjax._config_paths import conf_dir
 from kmfjax.sim.robots.registry import builtin_names
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.schema import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -310,8 +310,8 @@ def test_a_refused_run_of_another_robot_names_only_the_values_that_differ(sweep)
 def test_kmfjax_show_titles_its_figures_and_puts_a_bin_edge_at_sigma(sweep, tmp_path):
     from PIL import Image
 
-    from kmfjax.app.results import load
-    from kmfjax.app.show import dist_bins
+    from kmfjax.app.store.results import load
+    from kmfjax.app.view.show import dist_bins
 
     done = _run("kmfjax-show", str(sweep), "--figures", str(tmp_path / "fig"))
     assert done.returncode == 0, done.stderr
@@ -330,7 +330,7 @@ def test_a_run_from_python_logs_its_progress_and_writes_its_log_file(sweep, tmp_
     and in ``kmfjax.log``; a run refused by the plan logs no file (and makes no folder). The command line's own
     log (Hydra's job logging) has each line once too: no second handler there."""
     code = ("import sys, kmfjax\n"
-            "from kmfjax.app.schema import ConfigError\n"
+            "from kmfjax.app.config.schema import ConfigError\n"
             "try:\n"
             "    kmfjax.run_experiment(kmfjax.compose(['experiment=smoke', 'sigma=-1']), sys.argv[1] + '/refused')\n"
             "except ConfigError as e:\n"
@@ -351,7 +351,7 @@ def test_a_run_from_python_logs_its_progress_and_writes_its_log_file(sweep, tmp_
 def test_the_run_log_holds_its_records_until_the_run_starts(tmp_path):
     import logging
 
-    from kmfjax.app.run_log import RunFileHandler
+    from kmfjax.app.store.run_log import RunFileHandler
 
     h = RunFileHandler(tmp_path / "run.log")
     rec = logging.LogRecord("kmfjax", logging.INFO, __file__, 1, "held", None, None)

@@ -11,8 +11,8 @@ import pytest
 from conftest import CONTINUUM
 
 import kmfjax
-from kmfjax.app.plan import plan
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.plan import plan
+from kmfjax.app.config.schema import ConfigError
 from kmfjax.sim.plant import make_plant
 
 

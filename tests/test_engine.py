@@ -16,7 +16,7 @@ from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig, exploration_steps
 from kmfjax.engine import program_store
 from kmfjax.engine.rollout import EngineConfig, compiled_chunk, oracle_assignment, program_config, run_episodes
 from kmfjax.sim.plant import PlantConfig, make_plant
-from kmfjax.app.results import episodes_frame, steps_frame
+from kmfjax.app.store.results import episodes_frame, steps_frame
 from kmfjax.sim.targets import named_task, random_tasks, stack_tasks
 
 ARRANGEMENTS = {1: ["link9_end"], 2: ["link5_end", "link9_end"], 3: ["link3_end", "link6_end", "link9_end"]}

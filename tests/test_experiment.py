@@ -16,10 +16,10 @@ from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from kmfjax.app import experiment
-from kmfjax.app import results
+from kmfjax.app.store import results
 from kmfjax.app.cli import compose
 from kmfjax._config_paths import conf_dir
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.schema import ConfigError
 from kmfjax.analysis.stats import wilson_interval
 
 #: The joint robots' reaching experiments (run here at the SMALL size by the paper_runs fixture); the continuum

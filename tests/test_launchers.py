@@ -1,4 +1,4 @@
-"""Sweeps through Hydra's launchers (conf/hydra/launcher/), combined by ``kmfjax.app.results.load``.
+"""Sweeps through Hydra's launchers (conf/hydra/launcher/), combined by ``kmfjax.app.store.results.load``.
 
 Each sweep runs the ``kmfjax`` command in a subprocess at the suite's smoke size, so its jobs
 load the episode program the other tests compiled from the session's compilation cache
@@ -6,7 +6,7 @@ load the episode program the other tests compiled from the session's compilation
 in a process of its own through submitit, the code path of ``hydra/launcher=slurm``. The
 failed-job test runs the basic launcher in the test process (the way a failing job is
 recorded and reported does not depend on the launcher: ``kmfjax.app.cli.app`` writes
-``error.json`` and ``kmfjax.app.job_status`` reads the run directories).
+``error.json`` and ``kmfjax.app.store.job_status`` reads the run directories).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from kmfjax.app import job_status
-from kmfjax.app import results
+from kmfjax.app.store import job_status
+from kmfjax.app.store import results
 
 from conftest import SMALL, _multirun
 

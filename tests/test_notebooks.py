@@ -1,5 +1,5 @@
 """Every notebook executes end to end at a small size (nbclient), on runs the fixtures wrote, and saves its
-figures; their parameters also come from the environment or a parameters file (``kmfjax.app.notebook``)."""
+figures; their parameters also come from the environment or a parameters file (``kmfjax.app.view.notebook``)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def test_the_notebooks_exist():
 def test_parameters_come_from_the_environment_and_a_file(tmp_path, capsys):
     from matplotlib.figure import Figure
 
-    from kmfjax.app.notebook import parameters, save_figure
+    from kmfjax.app.view.notebook import parameters, save_figure
 
     defaults = {"DATA": "outputs/notebooks", "EPISODES": None, "SWEEP": ["controller.k=8,12"]}
     assert parameters(env={}, **defaults) == defaults
@@ -122,7 +122,7 @@ def _executes(name: str, params: dict, runs_root: Path, tmp_path: Path) -> None:
     # The runs the fixtures wrote are read, not run again.
     assert {p: p.stat().st_mtime_ns for p in runs_root.rglob("*.parquet")} == before
     # Every figure it showed was saved as a PNG next to the data: DATA/figures/<notebook>_<name>.png (and
-    # every one saved was shown: kmfjax.app.render draws off pyplot, so the kernel keeps its inline backend).
+    # every one saved was shown: kmfjax.app.view.render draws off pyplot, so the kernel keeps its inline backend).
     saved = _figures(runs_root, name)
     assert len(saved) == images, f"{images} figures shown, {[p.name for p in saved]} saved"
     assert all(p.read_bytes().startswith(b"\x89PNG") for p in saved)

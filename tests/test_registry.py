@@ -210,7 +210,7 @@ def test_cli_runs_a_controller_from_ones_own_config_folder(own_conf, tmp_path):
 def test_own_controller_bad_keys_name_the_key(own_conf, tmp_path, override, key):
     from kmfjax.app import experiment
     from kmfjax.app.cli import compose
-    from kmfjax.app.schema import ConfigError
+    from kmfjax.app.config.schema import ConfigError
 
     cfg = compose(["controller=ramp", f"hydra.searchpath=[file://{own_conf}]", "robot=planar2", override])
     with pytest.raises(ConfigError) as e:

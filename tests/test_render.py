@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from kmfjax.app import render
+from kmfjax.app.view import render
 
 # conftest's SMALL robustness run (its compiled programs are shared through the session's cache).
 SMALL = ["experiment=robustness", "episodes=2", "budget=30", "engine.chunk_size=2", "engine.trace=true",
@@ -110,7 +110,7 @@ def test_the_mujoco_backend_renders_where_egl_is_available(traced_run):
     import subprocess
     import sys
 
-    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
+    code = ("import json, sys, numpy as np; from kmfjax.app.view import render\n"
             "try:\n"
             "    f = render.frames(sys.argv[1], episode=0, size=(96, 72), backend='mujoco')\n"
             "except RuntimeError as e:\n"
@@ -142,7 +142,7 @@ def tdcr_run(tmp_path_factory):
     from omegaconf import OmegaConf
 
     from kmfjax.app.cli import compose
-    from kmfjax.app.plan import plan
+    from kmfjax.app.config.plan import plan
     from kmfjax.sim.robots.robot import settle_host
 
     out = tmp_path_factory.mktemp("render_tdcr") / "tdcr2"
@@ -170,7 +170,7 @@ def _near(frame, rgb, tol=24):
 
 
 def test_a_tdcr_is_drawn_from_its_backbone_with_its_tendons(tdcr_run):
-    from kmfjax.app import render_tdcr
+    from kmfjax.app.view import render_tdcr
 
     run, robot = tdcr_run
     # The geometry: the straight robot stands 0.2 m on the origin, every tendon ends at its section's end.
@@ -212,7 +212,7 @@ def test_a_tdcr_run_without_backbones_is_refused_in_one_line(tdcr_run, tmp_path,
 def test_the_mujoco_backend_draws_a_tdcr_where_egl_is_available(tdcr_run):
     """MuJoCo draws the tendons itself once the backbone's qpos is set; skipped without OpenGL."""
 
-    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
+    code = ("import json, sys, numpy as np; from kmfjax.app.view import render\n"
             "try:\n"
             "    f = render.frames(sys.argv[1], size=(96, 72), backend='mujoco')\n"
             "except RuntimeError as e:\n"
@@ -300,7 +300,7 @@ def test_a_reaching_run_renders_as_before(traced_run):
 def test_the_mujoco_backend_draws_the_moving_target_where_egl_is_available(moving_run):
     """The target spheres follow the path; skipped without OpenGL."""
 
-    code = ("import json, sys, numpy as np; from kmfjax.app import render\n"
+    code = ("import json, sys, numpy as np; from kmfjax.app.view import render\n"
             "try:\n"
             "    f = render.frames(sys.argv[1], episode=1, size=(160, 120), backend='mujoco')\n"
             "except RuntimeError as e:\n"

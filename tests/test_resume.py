@@ -14,8 +14,8 @@ import pytest
 
 from kmfjax.app import experiment
 from kmfjax.app.cli import compose
-from kmfjax.app.run_store import Chunk, RunStore, is_complete
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.store.run_store import Chunk, RunStore, is_complete
+from kmfjax.app.config.schema import ConfigError
 
 # 30 chunks of 2 (budget and tracing as the smoke runs, so the episode program is compiled once).
 OVERRIDES = ["experiment=robustness", "episodes=60", "budget=30", "engine.chunk_size=2", "engine.trace=true",

@@ -144,7 +144,7 @@ def test_the_robot_schema_and_the_kinds_come_from_one_spec():
     source's: ``registry.RobotSpec``. A kind is registered under a spec key; another key is refused."""
     import dataclasses
 
-    from kmfjax.app.schema import RobotSchema
+    from kmfjax.app.config.schema import RobotSchema
     from kmfjax.sim.robots import registry
 
     spec_fields = [f.name for f in dataclasses.fields(registry.RobotSpec)]

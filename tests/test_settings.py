@@ -17,9 +17,10 @@ from typing import Literal, Optional
 import pytest
 from omegaconf import MISSING, OmegaConf
 
-from kmfjax.app import experiment, schema
+from kmfjax.app import experiment
+from kmfjax.app.config import schema
 from kmfjax.app.cli import compose
-from kmfjax.app.schema import ConfigError, RunSettings, ScenarioSettings, TaskSettings
+from kmfjax.app.config.schema import ConfigError, RunSettings, ScenarioSettings, TaskSettings
 from kmfjax.control import registry
 from kmfjax.control.baselines import BroydenConfig, DLSConfig
 from kmfjax.control.episode import SHARED_DEFAULTS, SharedSettings, check_choices, literal_choices

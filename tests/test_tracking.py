@@ -14,8 +14,8 @@ import pytest
 
 import kmfjax
 from kmfjax.analysis.tracking import summarise, tracking_metrics
-from kmfjax.app.plan import plan
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.plan import plan
+from kmfjax.app.config.schema import ConfigError
 from kmfjax.control.baselines import BroydenConfig
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.dq import dq_dist, dq_from_pose, euler_zyx_to_quat
@@ -173,7 +173,7 @@ def test_the_default_suites_tracking_run_follows_the_circle(tracking_run, tmp_pa
     be tens of millimetres off a circle of radius 50 mm. Floors, not one machine's counts."""
     import json
 
-    from kmfjax.app import show
+    from kmfjax.app.view import show
 
     ep = pd.read_parquet(tracking_run / "episodes.parquet")
     assert len(ep) == 8 and np.all(ep["steps"] == 250)

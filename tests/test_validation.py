@@ -17,7 +17,7 @@ from kmfjax.sim import robots
 from kmfjax.app.cli import compose
 from kmfjax.engine.rollout import compiled_chunk, check_targets, oracle_assignment, run_episodes
 from kmfjax.sim.plant import make_plant
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.schema import ConfigError
 from kmfjax.sim.targets import joint_task, stack_tasks
 
 BASE = ["experiment=smoke", "arrangement=robot_sites", "progress=false"]

@@ -1,6 +1,6 @@
 # Per-point regressions combined by Eq. 26 with the last row of H (all ones).
 defaults:
-  - kmf_schema  # the kmf controller's keys and types (kmfjax.app.schema.controller_schema)
+  - kmf_schema  # the kmf controller's keys and types (kmfjax.app.config.schema.controller_schema)
   - _self_
 name: kmf
 combine: mean

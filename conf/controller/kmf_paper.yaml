@@ -3,7 +3,7 @@
 # after every discrepancy above 0.02, k = 12 of a memory of 64, fixed step bound, no dither.
 # Kept to measure the new defaults against (kmfjax.control.kmf.KMFConfig documents both).
 defaults:
-  - kmf_schema  # the kmf controller's keys and types (kmfjax.app.schema.controller_schema)
+  - kmf_schema  # the kmf controller's keys and types (kmfjax.app.config.schema.controller_schema)
   - _self_
 name: kmf
 label: kmf_paper

@@ -17,12 +17,12 @@ import numpy as np
 
 from kmfjax.engine import result_store
 from kmfjax.engine.rollout import oracle_assignment, run_episodes
-from kmfjax.app.plan import Cell, Plan
+from kmfjax.app.config.plan import Cell, Plan
 from kmfjax.sim.plant import Plant, make_plant
 from kmfjax.control.registry import build
-from kmfjax.app.results import episodes_frame, steps_frame, tracking_columns
+from kmfjax.app.store.results import episodes_frame, steps_frame, tracking_columns
 from kmfjax.sim.robots import Robot
-from kmfjax.app.run_store import Chunk
+from kmfjax.app.store.run_store import Chunk
 from kmfjax.sim.targets import Task, named_task, random_tasks, stack_tasks
 from kmfjax.sim.path_tasks import trajectory_tasks
 

@@ -28,13 +28,13 @@ from omegaconf.errors import OmegaConfBaseException
 
 from kmfjax.app import experiment
 from kmfjax.app import gpu_slots
-from kmfjax.app import run_log
-from kmfjax.app import schema
+from kmfjax.app.store import run_log
+from kmfjax.app.config import schema
 from kmfjax._compat import filter_config_groups, hydra_command_overrides
-from kmfjax.app.job_status import ERROR_FILE
+from kmfjax.app.store.job_status import ERROR_FILE
 from kmfjax._config_paths import conf_search_path
-from kmfjax.app.run_store import LOCK, MANIFEST, atomic_write, is_complete
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.store.run_store import LOCK, MANIFEST, atomic_write, is_complete
+from kmfjax.app.config.schema import ConfigError
 
 log = logging.getLogger("kmfjax")
 
@@ -73,7 +73,7 @@ def compose(overrides=(), return_hydra: bool = False) -> DictConfig:
 def ensure_run(run_dir, overrides=(), multirun: bool = False) -> Path:
     """Run ``kmfjax <overrides>`` into ``run_dir`` unless a finished run is already there.
 
-    A run is finished when it is complete (``kmfjax.app.run_store.is_complete``: ``summary.json`` and
+    A run is finished when it is complete (``kmfjax.app.store.run_store.is_complete``: ``summary.json`` and
     ``episodes.parquet``; a multirun when every job directory under ``run_dir`` is). Runs in a subprocess with this
     Python, so a notebook kernel stays small. Returns ``Path(run_dir)``.
     """
@@ -112,7 +112,7 @@ def _pin_gpus(hc) -> None:
 
 
 def _record_failure(out: Path, e: Exception, quiet: bool = False) -> None:
-    """Leave ``error.json`` in the job's run directory (``kmfjax.app.job_status`` reports the job as failed)."""
+    """Leave ``error.json`` in the job's run directory (``kmfjax.app.store.job_status`` reports the job as failed)."""
     body = {"type": type(e).__name__, "message": str(e), "traceback": traceback.format_exc(),
             "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
     try:
@@ -150,10 +150,10 @@ def app(cfg: DictConfig) -> dict:
     Under the joblib launcher the job first claims its GPU(s) (``kmfjax.app.gpu_slots``). A directory that
     already holds a run (``manifest.json``, ``run.lock`` or a finished run) is touched only once the run
     store has accepted this config there (the same run, to resume or to find finished): until then the
-    job writes nothing into it (Hydra's ``.hydra/`` snapshot and the log file wait, ``kmfjax.app.run_log``),
+    job writes nothing into it (Hydra's ``.hydra/`` snapshot and the log file wait, ``kmfjax.app.store.run_log``),
     so a refused command leaves it byte for byte as it was. A single run refused before it started (a
     ``ConfigError`` of the plan: a wrong value, a key added with ``+``) leaves nothing at all: no snapshot, no
-    ``error.json``, not even the folders Hydra made for it (``kmfjax.app.run_log.RunDirWatch``). A job that
+    ``error.json``, not even the folders Hydra made for it (``kmfjax.app.store.run_log.RunDirWatch``). A job that
     raises otherwise in a directory of its own (a sweep's job from its start; a single run once it started, or
     crashing before) leaves ``error.json`` (type, message, traceback) there and re-raises, so Hydra reports it
     too; running the job again removes the file when it starts (while it runs, ``kmfjax.jobs`` lists it as
@@ -204,7 +204,7 @@ def _config_groups() -> set[str]:
 
 
 def _controller_keys(spec) -> list[str]:
-    """The keys of a registered controller's node (``kmfjax.app.schema.controller_schema``)."""
+    """The keys of a registered controller's node (``kmfjax.app.config.schema.controller_schema``)."""
     import dataclasses
 
     return [f.name for f in dataclasses.fields(schema.controller_schema(spec))]
@@ -254,11 +254,11 @@ def _chosen_controller(parsed):
 
 def check_overrides(overrides) -> None:
     """Refuse a command-line override of a key that no schema knows, given without ``+`` (``controler.k=4``),
-    with the closest known key (``kmfjax.app.schema.unknown_key``), before Hydra composes anything; Hydra's own
+    with the closest known key (``kmfjax.app.config.schema.unknown_key``), before Hydra composes anything; Hydra's own
     message would only suggest ``+controler.k=4``, a key nobody reads. Where the command line chooses the
     controller (``controller=broyden``), a ``controller.*`` key is checked against that controller's own keys
     (``controller.k`` is KMF's, not Broyden's). Keys added with ``+`` are checked by the plan
-    (``kmfjax.app.plan``). Raises ``ConfigError``."""
+    (``kmfjax.app.config.plan``). Raises ``ConfigError``."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.core.override_parser.types import OverrideType
     from hydra.errors import OverrideParseException

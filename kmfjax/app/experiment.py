@@ -1,8 +1,8 @@
 """One experiment run from a composed config: plan it, run every cell chunk by chunk, write the results.
 
-The run's jobs are split by module: ``kmfjax.app.plan`` validates the config and makes the typed ``Plan``
+The run's jobs are split by module: ``kmfjax.app.config.plan`` validates the config and makes the typed ``Plan``
 (nothing later reads the config); ``kmfjax.app.cells`` builds a cell's plants and tasks and runs a chunk of
-its episodes; ``kmfjax.app.report`` writes the summary; ``kmfjax.app.run_store`` owns the run directory;
+its episodes; ``kmfjax.app.store.report`` writes the summary; ``kmfjax.app.store.run_store`` owns the run directory;
 ``kmfjax.engine.jax_settings`` holds JAX's process-wide settings. This module is the run loop.
 
 A run is a grid of **cells**: every control-point arrangement
@@ -35,7 +35,7 @@ Output (in ``out_dir``):
   ``engine.chunk_size`` episodes. While the run is in progress every finished
   chunk is also in ``chunks/``, so that a killed run, run again into the same
   directory (``hydra.run.dir=...``), computes only what is missing
-  (``kmfjax.app.run_store``).
+  (``kmfjax.app.store.run_store``).
 """
 
 from __future__ import annotations
@@ -51,13 +51,13 @@ from omegaconf import OmegaConf
 
 from kmfjax.engine import compile_time
 from kmfjax.engine import program_store
-from kmfjax.app import report
-from kmfjax.app import run_log
+from kmfjax.app.store import report
+from kmfjax.app.store import run_log
 from kmfjax.app.cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
 from kmfjax.engine.jax_settings import arithmetic, use_compilation_cache
-from kmfjax.app.plan import Cell, Plan, TaskSettings, plan
-from kmfjax.app.run_store import RunLocked, RunStore, atomic_write, is_complete, run_lock
-from kmfjax.app.schema import ConfigError
+from kmfjax.app.config.plan import Cell, Plan, TaskSettings, plan
+from kmfjax.app.store.run_store import RunLocked, RunStore, atomic_write, is_complete, run_lock
+from kmfjax.app.config.schema import ConfigError
 
 # plan, cell_inputs, use_compilation_cache and the rest are re-exported: kmfjax.app.experiment is where a
 # run's pieces are found from a notebook.
@@ -78,15 +78,15 @@ def run(cfg, out_dir, on_start=None) -> dict:
 
     Returns the summary (also written to ``summary.json``). Validation
     happens before anything is compiled or written. Episodes are computed and
-    stored chunk by chunk (``engine.chunk_size``, see ``kmfjax.app.run_store``):
+    stored chunk by chunk (``engine.chunk_size``, see ``kmfjax.app.store.run_store``):
     run the same config into the same ``out_dir`` again after a crash and only
     the missing chunks are computed; a finished run is not run again. While it writes, the run
-    holds ``out_dir/run.lock`` (``kmfjax.app.run_store.run_lock``): a second process started on the same
+    holds ``out_dir/run.lock`` (``kmfjax.app.store.run_store.run_lock``): a second process started on the same
     ``out_dir`` is refused with a ``ConfigError`` naming the holder. ``on_start``: called (no arguments)
     once the run directory has accepted this run, before the run writes anything there (not for a run
     found finished, nor for one refused); ``kmfjax.app.cli.app`` writes Hydra's snapshot then.
 
-    Called from Python, the run logs as the command line does (``kmfjax.app.run_log.for_python``): its progress
+    Called from Python, the run logs as the command line does (``kmfjax.app.store.run_log.for_python``): its progress
     lines at INFO (to stderr where no logging handler is configured) and ``out_dir/kmfjax.log`` once it starts.
     """
     t0 = time.perf_counter()
@@ -142,7 +142,7 @@ def config_diff(old: dict, new: dict, limit: int = 8) -> str:
 def _another_run(out: Path, config) -> str | None:
     """The refusal of a directory that holds a run of another config, naming only the values that differ (the run
     store's own message shows a differing list whole, such as both DH tables); ``None`` if it is not that."""
-    from kmfjax.app.run_store import MANIFEST, fingerprint_config
+    from kmfjax.app.store.run_store import MANIFEST, fingerprint_config
 
     try:
         old = json.loads((out / MANIFEST).read_text())

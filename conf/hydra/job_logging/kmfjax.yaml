@@ -11,8 +11,8 @@ handlers:
     formatter: simple
     stream: ext://sys.stdout
   file:
-    # kmfjax.app.run_log: opened when the run starts, so a refused command leaves the run directory as it was
-    class: kmfjax.app.run_log.RunFileHandler
+    # kmfjax.app.store.run_log: opened when the run starts, so a refused command leaves the run directory as it was
+    class: kmfjax.app.store.run_log.RunFileHandler
     formatter: simple
     filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
 root:

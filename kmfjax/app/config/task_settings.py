@@ -6,7 +6,7 @@ import dataclasses
 import math
 from typing import Literal
 
-from kmfjax.app.config_error import ConfigError, check_config_choices
+from kmfjax.app.config.config_error import ConfigError, check_config_choices
 
 __all__ = ["TaskSettings"]
 

@@ -51,8 +51,8 @@ from kmfjax.engine.rollout import EngineConfig
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.sim.robots.registry import RobotSpec
 from kmfjax.control.regression import RegressionConfig
-from kmfjax.app.config_error import ConfigError, check_config_choices
-from kmfjax.app.task_settings import TaskSettings
+from kmfjax.app.config.config_error import ConfigError, check_config_choices
+from kmfjax.app.config.task_settings import TaskSettings
 
 __all__ = ["ConfigError", "TaskSettings", "ScenarioSettings", "RunSettings", "settings_of", "SCHEMA_SUFFIX", "hide_schemas",
            "RobotSchema", "PlantSchema", "controller_schema", "CONTROLLER_KEYS", "RegressionSchema", "TaskSchema",
@@ -201,7 +201,7 @@ def controller_schema(spec) -> type:
 
     title = "".join(part.capitalize() for part in spec.name.split("_"))
     # ``name`` is left MISSING: every controller YAML sets it, so ``controller=<name>_schema`` (the schema chosen
-    # as if it were a controller) is refused by the plan (``kmfjax.app.plan``) instead of running.
+    # as if it were a controller) is refused by the plan (``kmfjax.app.config.plan``) instead of running.
     return _schema_of(spec.config, f"{title}ControllerSchema", drop=SHARED + tuple(spec.groups),
                       extra=[("name", str, field(default=MISSING)), ("label", Optional[str], field(default=None)),
                              ("module", Optional[str], field(default=None))])
@@ -237,7 +237,7 @@ EngineSchema = _schema_of(EngineConfig, "EngineSchema", drop=("change_step", "re
                           extra=[("chunk_size", Optional[int], field(default=None)),
                                  ("compilation_cache", Optional[str], field(default="~/.cache/kmfjax/xla")),
                                  ("programs", bool, field(default=True))])
-EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmfjax.app.plan.default_chunk_size``, 64 on a
+EngineSchema.__doc__ = """``chunk_size`` episodes per compiled call (null: ``kmfjax.app.config.plan.default_chunk_size``, 64 on a
     CPU, where a chunk takes seconds and the progress bar moves per chunk, 256 on an accelerator); ``trace`` writes ``steps.parquet``; the tracker's
     noise and marker dropouts (``kmfjax.sim.tracker``);
     ``devices``: local devices to shard each chunk's episodes over (1: one device, 0: all);
@@ -262,7 +262,7 @@ ScenarioSchema = _schema_of(ScenarioSettings, "ScenarioSchema")
 def _run_fields() -> list:
     """``RunSchema``'s fields: ``RunSettings``'s with the shared trio (``SharedSettings``) after ``seed``, then
     the groups. Each controller option brings its own schema (``controller_schema``); a controller of one's
-    own may come without one (its keys are checked by ``kmfjax.app.plan`` against its config)."""
+    own may come without one (its keys are checked by ``kmfjax.app.config.plan`` against its config)."""
     own = _fields_of(RunSettings)
     at = [f[0] for f in own].index("seed") + 1
     groups = [("robot", RobotSchema, field(default_factory=RobotSchema)),

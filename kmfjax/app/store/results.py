@@ -11,9 +11,9 @@ import pandas as pd
 
 from kmfjax.control.episode import PHASES, REASONS
 from kmfjax.analysis.tracking import METRICS, tracking_metrics
-from kmfjax.app.job_status import expand
-from kmfjax.app.job_status import jobs as _jobs
-from kmfjax.app.job_status import run_overrides
+from kmfjax.app.store.job_status import expand
+from kmfjax.app.store.job_status import jobs as _jobs
+from kmfjax.app.store.job_status import run_overrides
 
 __all__ = ["episodes_frame", "tracking_columns", "steps_frame", "load", "run_overrides", "FailedJobsWarning"]
 
@@ -182,7 +182,7 @@ def load(path_or_glob, table: str = "episodes", failed: str = "warn") -> pd.Data
     the table already has a column of that name (``seed``, ``sigma``, ...).
 
     Jobs that are not complete (failed, unfinished or never started; see
-    ``kmfjax.app.job_status.jobs``) are not dropped silently: they are listed in
+    ``kmfjax.app.store.job_status.jobs``) are not dropped silently: they are listed in
     ``df.attrs["failed_jobs"]`` (dicts with ``run_dir``, ``job``, ``status``,
     ``error`` and the job's overrides) and, with ``failed="warn"`` (default),
     in a :class:`FailedJobsWarning`; ``failed="raise"`` raises ``RuntimeError``

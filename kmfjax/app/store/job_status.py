@@ -13,7 +13,7 @@ with Hydra's ``.hydra/`` snapshot). A job's run directory tells how it ended:
 - ``not_started``: a job of the sweep's grid (``multirun.yaml``) with no run
   directory: the launcher stopped before it or the scheduler never ran it.
 
-:func:`jobs` gives the table; ``kmfjax.app.results.load`` uses it to combine the
+:func:`jobs` gives the table; ``kmfjax.app.store.results.load`` uses it to combine the
 complete runs and to report the others.
 """
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from kmfjax.app.run_store import is_complete
+from kmfjax.app.store.run_store import is_complete
 
 __all__ = ["jobs", "run_overrides", "parse_overrides", "expand", "STATUSES", "ERROR_FILE"]
 

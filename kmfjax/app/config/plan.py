@@ -1,10 +1,10 @@
 """The plan of a run: a composed config, validated and turned into typed settings.
 
-``plan(cfg)`` reads the composed config (a ``RunSchema``, ``kmfjax.app.schema``) once and returns a
+``plan(cfg)`` reads the composed config (a ``RunSchema``, ``kmfjax.app.config.schema``) once and returns a
 ``Plan``: the controller's config (a registered controller, ``kmfjax.control.registry``), the plant, engine
 and task settings, the robots of every arrangement and the cells. Nothing after it reads ``cfg``:
 the run loop (``kmfjax.app.experiment``), the cells' inputs (``kmfjax.app.cells``) and the report
-(``kmfjax.app.report``) take the plan. Every wrong value fails here, before anything is compiled or
+(``kmfjax.app.store.report``) take the plan. Every wrong value fails here, before anything is compiled or
 written, with a ``ConfigError`` that starts with the key.
 """
 
@@ -26,8 +26,8 @@ from kmfjax.control.episode import SharedSettings
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.control.registry import ControllerConfig
 from kmfjax.sim.robots import Robot
-from kmfjax.app.schema import (SCHEMA_SUFFIX, ConfigError, RunSettings, ScenarioSettings, TaskSettings, settings_of,
-                               unknown_key)
+from kmfjax.app.config.schema import (SCHEMA_SUFFIX, ConfigError, RunSettings, ScenarioSettings, TaskSettings,
+                                      settings_of, unknown_key)
 from kmfjax.sim.targets import TASK_JOINTS
 from kmfjax._config_paths import conf_dir
 
@@ -129,7 +129,7 @@ def _container(node):
 
 
 def _check_known_keys(cfg, prefix: str = "") -> None:
-    """Every key of ``cfg`` is a field of its schema (``kmfjax.app.schema.RunSchema`` and the typed
+    """Every key of ``cfg`` is a field of its schema (``kmfjax.app.config.schema.RunSchema`` and the typed
     groups in it), so a key Hydra was told to add (``+controler.k=4``) fails instead of being
     carried along unread; the message suggests the closest known key (``schema.unknown_key``)."""
     for key in cfg.keys():
@@ -152,7 +152,7 @@ def plan(cfg) -> Plan:
     """
     _check_known_keys(cfg)
     config = _container(cfg)
-    # Each group's values are checked by its dataclass (kmfjax.app.schema's settings, the shared trio's
+    # Each group's values are checked by its dataclass (kmfjax.app.config.schema's settings, the shared trio's
     # kmfjax.control.episode.SharedSettings, EngineConfig, PlantConfig, the controller's config): their messages
     # start with the key.
     run = _wrap("run", settings_of, RunSettings, config)
@@ -218,8 +218,8 @@ def plan(cfg) -> Plan:
 
 
 def _engine_config(node: dict, scenario: ScenarioSettings) -> EngineConfig:
-    """``EngineConfig`` from ``engine.*`` (its fields, ``kmfjax.app.schema.EngineSchema``, less the scenario's two;
-    ``compilation_cache`` and ``programs`` are process settings, kept in the plan) and the scenario's
+    """``EngineConfig`` from ``engine.*`` (its fields, ``kmfjax.app.config.schema.EngineSchema``, less the
+    scenario's two; ``compilation_cache`` and ``programs`` are process settings, kept in the plan) and the scenario's
     ``change_step`` and ``reset_memory``, which EngineConfig checks: their messages name the scenario's keys."""
     own = {f.name for f in dataclasses.fields(EngineConfig)}
     settings = {k: v for k, v in node.items() if k in own}

@@ -1,4 +1,4 @@
-"""A tendon-driven continuum robot (TDCR) in ``kmfjax-render``'s frames (``kmfjax.app.render``).
+"""A tendon-driven continuum robot (TDCR) in ``kmfjax-render``'s frames (``kmfjax.app.view.render``).
 
 A TDCR's command is its tendons' (its actuators'), not a pose: a frame's pose is the robot's whole
 MuJoCo ``qpos``, the backbone a traced quasi-static run keeps (the ``qpos0..qpos{nq-1}`` columns of

@@ -1,8 +1,8 @@
 """``kmfjax-show RUN_DIR|SWEEP_DIR ...``: a finished run's or sweep's tables, and its figures as PNG.
 
-Prints, for the episodes of every complete run under the paths (``kmfjax.app.results.load``):
+Prints, for the episodes of every complete run under the paths (``kmfjax.app.store.results.load``):
 
-- the jobs that are not complete, if any (``kmfjax.app.job_status``);
+- the jobs that are not complete, if any (``kmfjax.app.store.job_status``);
 - one row per group of episodes: success with its Wilson 95% interval, steps (median and quartiles,
   failures counted at the budget; and the median of the successes), failures by reason, the median
   final distance. Groups are the settings that differ between the episodes (controller, scenario,
@@ -14,7 +14,7 @@ Prints, for the episodes of every complete run under the paths (``kmfjax.app.res
 (the fraction of episodes at the target against the step), ``final_dist.png`` (final distances
 against ``sigma``, drawn as a line and a bin edge, so no bin mixes hits and misses) and, for traced runs
 (``engine.trace=true``), ``distance.png`` (median distance to the target against the step); for tracking runs
-their table and figures (``kmfjax.app.show_tracking``: ``tracking_error.png`` and, traced,
+their table and figures (``kmfjax.app.view.show_tracking``: ``tracking_error.png`` and, traced,
 ``tracking_paths.png``); each figure is titled with the paths shown (the run's or the sweep's directory).
 """
 
@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from kmfjax.app.job_status import run_overrides
+from kmfjax.app.store.job_status import run_overrides
 from kmfjax.analysis.paper import cell_stats, format_table
-from kmfjax.app.results import load
-from kmfjax.app.show_tracking import is_tracking, tracking_table, write_tracking_figures
+from kmfjax.app.store.results import load
+from kmfjax.app.view.show_tracking import is_tracking, tracking_table, write_tracking_figures
 
 __all__ = ["group_keys", "group_table", "write_figures", "dist_bins", "figure_title", "main", "FIGURES"]
 

@@ -14,7 +14,7 @@ actuator commands, not a pose, so a frame's pose is the robot's whole MuJoCo qpo
 traced quasi-static run keeps (``qpos*`` columns; a run without them is refused). The matplotlib
 backend then draws the backbone through the disks (base to tip), each disk as a ring in its plane and
 every tendon through its routing sites, coloured by section, with the control points and the targets
-as above, in a box of the episode's proportions rather than a cube (``kmfjax.app.render_tdcr``); the
+as above, in a box of the episode's proportions rather than a cube (``kmfjax.app.view.render_tdcr``); the
 start and the targets are the poses it settles at under the home and the target commands.
 
 A tracking run (a moving target, ``experiment=tracking``; its traces have ``target_x..z``, ``true_x..z``
@@ -80,7 +80,7 @@ def _episode(run_dir: Path, episode: int, cell: int):
     st = pd.read_parquet(steps_file, filters=[("episode", "==", episode), ("cell", "==", cell)])
     from omegaconf import OmegaConf
 
-    from kmfjax.app.plan import plan
+    from kmfjax.app.config.plan import plan
 
     cfg = OmegaConf.load(run_dir / "config.yaml")
     p = plan(cfg)
@@ -100,7 +100,7 @@ def _episode(run_dir: Path, episode: int, cell: int):
     centre = OmegaConf.select(cfg, "task.kind") == "trajectory" and OmegaConf.select(cfg, "task.start") == "centre"
     start = target_q if centre else np.asarray(robot.home, float)
     if robot.drives == "tendons":  # commands are not a pose: the traced backbone (qpos*)
-        from kmfjax.app import render_tdcr
+        from kmfjax.app.view import render_tdcr
         from kmfjax.sim.quasistatic import HOME_FACTOR
 
         q, target_q = render_tdcr.episode_qpos(robot, per_step, T, start, target_q,
@@ -193,7 +193,7 @@ def _matplotlib_frames(robot, q, phases, dist, names, targets, size, track=None)
     # One view for the whole episode: a cube around the base, the arm's path and the targets.
     tendons = robot.drives == "tendons"
     if tendons:
-        from kmfjax.app import render_tdcr
+        from kmfjax.app.view import render_tdcr
 
         chains = [render_tdcr.shape(robot, qi) for qi in q]
         drawn = [s.all_points() for s in chains]
@@ -262,7 +262,7 @@ def _mujoco_frames(robot, q, phases, dist, names, targets, size, track=None):
     w, h = size
     model, radius = robot.model, 0.02
     if robot.drives == "tendons":
-        from kmfjax.app import render_tdcr
+        from kmfjax.app.view import render_tdcr
 
         model, radius = render_tdcr.mujoco_model(robot), render_tdcr.MARKER_RADIUS
     try:

@@ -34,7 +34,7 @@ def _q(v) -> str:
 
 
 def tracking_table(groups) -> pd.DataFrame:
-    """One row per ``(label, episodes)`` of ``groups`` (``kmfjax.app.show``'s groups of tracking episodes)."""
+    """One row per ``(label, episodes)`` of ``groups`` (``kmfjax.app.view.show``'s groups of tracking episodes)."""
     rows = []
     for values, g in groups:
         g = g[g["lock_on_step"].notna()]
@@ -52,7 +52,7 @@ def tracking_table(groups) -> pd.DataFrame:
 
 def write_tracking_figures(labelled, out: Path, steps: pd.DataFrame | None, save, title: str) -> list[Path]:
     """The tracking figures of ``labelled`` (``(label, episodes)`` pairs) into ``out``; ``save(fig, path, title)``
-    writes one (``kmfjax.app.show``'s). ``steps``: the traced runs' steps (``tracking_paths.png``), or ``None``."""
+    writes one (``kmfjax.app.view.show``'s). ``steps``: the traced runs' steps (``tracking_paths.png``), or ``None``."""
     import matplotlib.pyplot as plt
 
     paths = []

@@ -10,7 +10,7 @@ import pandas as pd
 
 from kmfjax.analysis.paper import cell_stats, format_table, paper_table, points_table
 from kmfjax.analysis.tracking import summarise
-from kmfjax.app.plan import Plan
+from kmfjax.app.config.plan import Plan
 
 __all__ = ["summary", "paragraph", "paper_comparisons"]
 

@@ -1,0 +1,7 @@
+"""What a run is configured by: the composed config to a typed plan.
+
+``schema`` (the structured-config schemas in Hydra's ConfigStore, one per controller), ``task_settings``
+(``TaskSettings``, the task group), ``plan`` (a composed config validated into a typed ``Plan``, the only
+reader of the config) and ``config_error`` (``ConfigError`` and the check of a config's choices).
+Imports no other part of ``kmfjax.app``; nothing is imported here (import the modules).
+"""
