@@ -32,6 +32,13 @@ BASE = ("_compat", "_xla_flags", "_config_paths", "_choices")
 BESIDE = {"online": _rank_of("engine"), "reference": -1, "mocap": -1}
 MAX_LINES = 400
 
+#: Inside ``app`` (every module under ``kmfjax/app/``, its subpackages included, is of the layer ``app``),
+#: bottom to top: what a run is configured by (``config``), what it leaves on disk (``store``), how one
+#: looks at it (``view``). A subpackage imports its own and those below it; the modules at the top of
+#: ``app`` (``APP_TOP``: the run loop and the command line that tie them) may import all of them.
+APP_LEVELS = ("config", "store", "view")
+APP_TOP = ("cells", "cli", "demo", "experiment", "gpu_slots")
+
 
 def _modules():
     return sorted(p for p in PKG.rglob("*.py"))
@@ -151,6 +158,69 @@ def test_modules_are_small_or_say_why(path):
         return
     doc = ast.get_docstring(ast.parse(path.read_text())) or ""
     assert f"Longer than {MAX_LINES} lines" in doc, f"{_name(path)} has {lines} lines and no reason in its docstring"
+
+
+def _app_group(path: Path) -> str | None:
+    """The subpackage of ``app`` that ``path`` is in, ``"top"`` for a module at the top of ``app``
+    (``app/__init__.py`` included), ``None`` outside ``app``."""
+    rel = path.relative_to(PKG).with_suffix("").parts
+    if rel[0] != "app":
+        return None
+    return rel[1] if len(rel) > 2 else "top"
+
+
+def _app_allowed(group: str, target: str) -> bool:
+    """May a module of ``group`` (a subpackage of ``app``, or ``"top"``) import ``target``?"""
+    parts = target.split(".")
+    if parts[:2] != ["kmfjax", "app"] or group == "top":
+        return True  # the layer contract above judges imports from outside app
+    if len(parts) == 2 or parts[2] not in APP_LEVELS:  # ``kmfjax.app`` itself, or a module at its top
+        return False
+    return APP_LEVELS.index(parts[2]) <= APP_LEVELS.index(group)
+
+
+def _app_modules():
+    return [p for p in _modules() if _app_group(p) is not None]
+
+
+def test_every_app_module_is_in_a_subpackage_or_named_at_the_top():
+    assert {_unit(p) for p in _app_modules()} == {"app"}  # the subpackages are of the layer app
+    groups = {_app_group(p) for p in _app_modules()}
+    assert groups == {"top", *APP_LEVELS}, sorted(groups)
+    top = {p.stem for p in _app_modules() if _app_group(p) == "top"} - {"__init__"}
+    assert top == set(APP_TOP), sorted(top ^ set(APP_TOP))
+    for group in APP_LEVELS:
+        assert (PKG / "app" / group / "__init__.py").is_file(), group
+
+
+@pytest.mark.parametrize("path", _app_modules(), ids=lambda p: str(p.relative_to(PKG)))
+def test_app_subpackages_import_down(path):
+    """config imports no other part of app; store only config; view config and store; none the top."""
+    group = _app_group(path)
+    bad = [f"line {line}: {target}" for line, target in _imports(path) if not _app_allowed(group, target)]
+    assert not bad, f"{_name(path)} (app/{group}) imports above its place in app: {bad}"
+
+
+@pytest.mark.parametrize("path", [p for p in _app_modules() if p.name == "__init__.py"],
+                         ids=lambda p: str(p.relative_to(PKG)))
+def test_app_packages_import_nothing(path):
+    """``app`` and its subpackages are docstrings only, so ``import kmfjax.app.<group>`` stays light."""
+    tree = ast.parse(path.read_text())
+    imports = [n.lineno for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))
+               and not (isinstance(n, ast.ImportFrom) and n.module == "__future__")]
+    assert not imports and ast.get_docstring(tree), f"{_name(path)}: imports at lines {imports}, or no docstring"
+
+
+def test_the_app_contract_catches_an_upward_import():
+    """The checker itself: config may not import a viewer or the store, store no viewer, none the run loop."""
+    assert not _app_allowed("config", "kmfjax.app.view.show")
+    assert not _app_allowed("config", "kmfjax.app.store.run_store")
+    assert not _app_allowed("store", "kmfjax.app.view.render")
+    assert not _app_allowed("view", "kmfjax.app.experiment") and not _app_allowed("store", "kmfjax.app.cli")
+    assert not _app_allowed("view", "kmfjax.app")
+    assert _app_allowed("store", "kmfjax.app.config.plan") and _app_allowed("view", "kmfjax.app.store.results")
+    assert _app_allowed("view", "kmfjax.app.view.render_tdcr") and _app_allowed("top", "kmfjax.app.view.show")
+    assert _app_allowed("config", "kmfjax.sim.targets")  # below app: the layer contract's to judge
 
 
 #: The plant's modes. Outside the plant's module no code names one: the rest of the house asks the plant
