@@ -3,7 +3,7 @@ validation of the settings every controller has (``sigma``, ``budget``, ``confir
 
 ``SharedSettings`` is the one definition of the shared trio (``sigma``, ``budget``, ``confirm``: their
 types and defaults): every built-in controller's config takes its defaults from ``SHARED_DEFAULTS``,
-``kmfjax.control.registry.SHARED`` its names and the run schema (``kmfjax.app.schema``) its top-level
+``kmfjax.control.registry.SHARED`` its names and the run schema (``kmfjax.app.config.schema``) its top-level
 keys. ``check_choices`` validates a config's ``Literal`` fields from its type hints (every config uses it;
 it lives in ``kmfjax._choices``, below the layers, and is re-exported here).
 

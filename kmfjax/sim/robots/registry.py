@@ -42,7 +42,7 @@ _MJCF_KEYS = {"gravity", "contacts", "actuator", "kp", "damping", "armature", "f
 @dataclasses.dataclass(frozen=True)
 class RobotSpec:
     """Every key a robot spec may have, with its type and default: the one source of the keys ``make``
-    accepts (``SPEC_KEYS``) and of the run config's robot schema (``kmfjax.app.schema.RobotSchema``).
+    accepts (``SPEC_KEYS``) and of the run config's robot schema (``kmfjax.app.config.schema.RobotSchema``).
     Exactly one of the kinds' keys (``KINDS``: ``dh``, ``snake``, ``tdcr``, ``mjcf``) is given."""
 
     name: str = "continuum9"
