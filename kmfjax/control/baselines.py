@@ -35,9 +35,9 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from kmfjax.dq import dq_dist, dq_twist
-from kmfjax.control.bookkeeping import Status, init_status
+from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.registry import Controller, register
 from kmfjax.control.stepping import intermediate_target
 from kmfjax.control.termination import Confirmation, confirm, fill_missing, init_termination, missing
@@ -224,20 +224,9 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     )
     # A hold (a point missing, or confirming success): learn nothing, count the step; out of
     # budget, stop.
-    pause = ~seen | confirming
-    held = dataclasses.replace(
-        state,
-        status=dataclasses.replace(
-            status,
-            phase=jnp.where(out_of_budget, DONE, status.phase).astype(jnp.int32),
-            steps=status.steps + (~out_of_budget).astype(jnp.int32),
-            reason=jnp.where(out_of_budget, REASON_BUDGET, status.reason).astype(jnp.int32),
-        ),
-        confirmation=confirmation,
-    )
-    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
-    b = jnp.where(pause, jnp.zeros_like(b), b)
-    shown = jnp.where(pause & ~out_of_budget, HOLD, new.status.phase).astype(jnp.int32)
+    held, hold_stop = held_status(status, out_of_budget)
+    held = dataclasses.replace(state, status=held, confirmation=confirmation)
+    new, b, shown = pause(~seen | confirming, held, new, b, hold_stop)
     return new, b, {"phase": shown, "dist": dist}
 
 

@@ -14,6 +14,9 @@ engine (``kmfjax.engine.rollout``) and by the online loop (``kmfjax.online``):
   (``kmfjax.control.termination.confirm``'s ``tracking``), and ``episode_step`` undoes a ``DONE`` on
   success from a controller of one's own that stops anyway (that step's command is lost; the
   episode goes on).
+- ``held_status`` and ``pause``: the rule of a held frame (a point missing, or success being confirmed),
+  the same for every controller: no command, nothing learnt, the step counted against the budget, and out
+  of budget the episode stops there. A controller says when it holds; these write what holding means.
 - ``episode_step(controller, state, observation, targets, aux)``: the controller's ``step``, then the
   bookkeeping: the step that says ``DONE`` sends no command, and from then on the state never changes
   and every command is zero (the plant holds its last command; a dynamic plant's servos go on settling), and the step's trace row is
@@ -28,10 +31,10 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.episode import DONE, REASON_NONE
+from kmfjax.control.episode import DONE, HOLD, REASON_BUDGET, REASON_NONE
 from kmfjax.control.interface import Controller
 
-__all__ = ["Status", "init_status", "start_tracking", "episode_step", "default_idle_info"]
+__all__ = ["Status", "init_status", "start_tracking", "held_status", "pause", "episode_step", "default_idle_info"]
 
 
 @jax.tree_util.register_dataclass
@@ -64,6 +67,31 @@ def start_tracking(state):
     if dataclasses.is_dataclass(state):
         return dataclasses.replace(state, status=status)
     return state._replace(status=status)
+
+
+def held_status(status: Status, out_of_budget, in_discovery=None) -> tuple[Status, jax.Array]:
+    """``(status, stop)`` of a held frame: the step is counted against the budget (a discovery step, with
+    ``in_discovery``, is counted as one instead and never stops); out of budget (``stop``) the episode is
+    ``DONE`` for ``REASON_BUDGET``."""
+    stop = out_of_budget if in_discovery is None else out_of_budget & ~in_discovery
+    counted = ~stop if in_discovery is None else ~stop & ~in_discovery
+    status = dataclasses.replace(
+        status,
+        phase=jnp.where(stop, DONE, status.phase).astype(jnp.int32),
+        steps=status.steps + counted.astype(jnp.int32),
+        discovery_steps=(status.discovery_steps if in_discovery is None
+                         else status.discovery_steps + in_discovery.astype(jnp.int32)),
+        reason=jnp.where(stop, REASON_BUDGET, status.reason).astype(jnp.int32),
+    )
+    return status, stop
+
+
+def pause(paused, held, new, b, stop):
+    """``(state, b, phase)``: where ``paused``, the ``held`` state (``held_status``'s) and no command, else ``new``
+    and ``b``; ``phase`` is what the trace shows: ``HOLD`` on a held frame that did not stop (``stop``)."""
+    state = jax.tree_util.tree_map(lambda h, nw: jnp.where(paused, h, nw), held, new)
+    b = jnp.where(paused, jnp.zeros_like(b), b)
+    return state, b, jnp.where(paused & ~stop, HOLD, state.status.phase).astype(jnp.int32)
 
 
 def default_idle_info(info: dict) -> dict:

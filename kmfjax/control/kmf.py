@@ -57,7 +57,7 @@ import jax.numpy as jnp
 from kmfjax.dq import dq_dist, dq_rel
 from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
                       REASON_NUMERICAL)
-from kmfjax.control.bookkeeping import Status, init_status
+from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.kmf_config import EXPLORE_MARGIN, KMFConfig
 from kmfjax.control.kmf_proposal import exploit_proposal
 from kmfjax.control.memory import Memory, init_memory, push
@@ -255,7 +255,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     out_of_budget = status.steps >= config.budget
     stop = ~in_discovery & (reached | out_of_budget)
     # Holding while success is being confirmed, or on a frame with a point missing.
-    pause = ~seen | confirming
+    pause_now = ~seen | confirming
 
     # 4-6. The next command.
     key, k_explore, k_dither = jax.random.split(state.key, 3)
@@ -317,24 +317,12 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     )
     # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
     # (discovery steps apart), keep the last command pending; out of budget, stop there.
-    hold_stop = out_of_budget & ~in_discovery
-    held = dataclasses.replace(
-        state,
-        status=dataclasses.replace(
-            status,
-            phase=jnp.where(hold_stop, DONE, status.phase).astype(jnp.int32),
-            steps=status.steps + (~hold_stop & ~in_discovery).astype(jnp.int32),
-            discovery_steps=status.discovery_steps + in_discovery.astype(jnp.int32),
-            reason=jnp.where(hold_stop, REASON_BUDGET, status.reason).astype(jnp.int32),
-        ),
-        confirmation=confirmation,
-        key=key,
-    )
-    new = jax.tree_util.tree_map(lambda h, nw: jnp.where(pause, h, nw), held, new)
-    b = jnp.where(pause, jnp.zeros_like(b), b)
+    held, hold_stop = held_status(status, out_of_budget, in_discovery)
+    held = dataclasses.replace(state, status=held, confirmation=confirmation, key=key)
+    new, b, shown = pause(pause_now, held, new, b, hold_stop)
     zeros = jnp.zeros((n,), dtype)
-    live = ~pause
-    info = {"phase": jnp.where(pause & ~hold_stop, HOLD, new.status.phase).astype(jnp.int32), "dist": dist,
+    live = ~pause_now
+    info = {"phase": shown, "dist": dist,
             "surprise": jnp.where(judged & live, err, zeros),
             "threshold": jnp.where(judged & live, jnp.minimum(threshold, 1e3), zeros),
             "residual": jnp.where(live & exploit_now & ~stop, residual, 0.0).astype(dtype),

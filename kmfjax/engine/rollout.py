@@ -42,7 +42,7 @@ import numpy as np
 from kmfjax.engine import program_store
 from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
-from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
+from kmfjax.control.episode import DONE
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
@@ -53,7 +53,7 @@ from kmfjax.engine.loop import EPISODES_AXIS, episode_loop
 from kmfjax.engine.config import (SETTLE_STEPS, EngineConfig, chunk_bucket, n_iterations, program_config,  # noqa: F401  (part of
                                   scan_length, with_budget)  # this module's API)
 from kmfjax.sim.targets import Task
-from kmfjax.sim.tracker import dropouts, noisy
+from kmfjax.engine import stages
 
 __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "program_config", "episode_devices", "oracle_assignment", "stack_plants",
            "check_targets"]
@@ -105,27 +105,16 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         if tracking:
             cs = start_tracking(cs)
 
-        def plant_at(i):
-            if not change:
-                return plant
-            later = i >= extra["change_step"]
-            # Leaf by leaf: the static metadata (collision-only bounds) stays that of ``plant``.
-            leaves, treedef = jax.tree_util.tree_flatten(plant)
-            after = jax.tree_util.tree_leaves(extra["after"])
-            return jax.tree_util.tree_unflatten(treedef, [jnp.where(later, b, a) for a, b in zip(leaves, after)])
+        def plant_at(i):  # the scenario's robot at step i
+            return stages.scenario_plant(plant, i, extra["after"], extra["change_step"]) if change else plant
 
         # Servos keep tracking the last command after a controller stops: a dynamic plant runs on
         # (holding) until the end of the scan and for SETTLE_STEPS more, and success is judged on
         # the settled pose. A kinematic plant is at rest the moment it is commanded.
         settling = plant.settles and not tracking
 
-        def goal(i):
-            """``(aim, want)``: the targets the controller is given at step ``i`` and those the step is judged
-            on (a tracking task: the path's pose ``lookahead`` steps ahead, and the one of step ``i``)."""
-            if not tracking:
-                return task.targets, task.targets
-            last = task.path.shape[0] - 1
-            return (task.path[jnp.minimum(i + extra["lookahead"], last)], task.path[jnp.minimum(i, last)])
+        def goal(i):  # (aim, want): what step i aims at, and what it is judged on
+            return stages.goal(task.targets, task.path, i, extra["lookahead"] if tracking else None)
 
         T = scan_length(static, m, tracking, settling)  # the compiled scan (the bucket's, where budgets are data)
         # The scan of this episode's own budget: the iterations from it on change nothing.
@@ -140,23 +129,18 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
                 cs = ctrl.on_change(cs, extra["reset_memory"] & (i == extra["change_step"]))
             true_obs = observe(pl, ps)
             fault = fault | (~jnp.all(jnp.isfinite(true_obs)) & ~first)
-            obs = noisy(true_obs, jax.random.fold_in(nkey, i), extra["noise"])
-            lost, left_new = dropouts(left, jax.random.fold_in(dkey, i), extra["dropout"])
-            left = jnp.where(first, left, left_new) if lead else left_new
-            obs = jnp.where(lost[:, None], jnp.nan, obs)
+            obs, lost, left = stages.tracker_frame(true_obs, i, left, nkey, dkey, extra["noise"], extra["dropout"],
+                                                   first if lead else None)
             aux = model_aux(pl, model, ps) if ctrl.needs_model else None
             aim, want = goal(i)
             cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
             # iteration keeps the controller's state and sends nothing.
-            hold = fault | first | past
-            cs_new = jax.tree_util.tree_map(lambda a, c: jnp.where(hold, a, c), cs, cs_new)
-            b = jnp.where(hold, jnp.zeros_like(b), b)
+            cs_new, b = stages.hold(fault | first | past, cs, cs_new, b)
             true_dist = dq_dist(true_obs.astype(want.dtype), want)
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
             moving = ((cs_new.status.phase != DONE) | settling) & ~fault & ~past
-            ps_next = actuate(pl, ps, b, first)
-            ps = jax.tree_util.tree_map(lambda a, c: jnp.where(moving, c, a), ps, ps_next)
+            ps = stages.advance(ps, actuate(pl, ps, b, first), moving)
             out = {}
             if tracking:  # the tracking error of every step, on the true poses
                 out["track"] = tracking_errors(true_obs.astype(want.dtype), want, true_dist)
@@ -184,19 +168,10 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         # The true distances of every point to its target (no tracker noise), on the robot
         # as it is at the end.
         final = dq_dist(observe(plant_at(T_own), ps).astype(task.targets.dtype), goal(T_own)[1])
-        truly = jnp.all(final < config.sigma)
         st = cs.status
-        reason = jnp.where(st.phase == DONE, st.reason, REASON_BUDGET)
-        # Stopped on "reached": wrong already at the stop (the tracker misled it), or only after the
-        # servos settled.
-        truly_at_stop = jnp.all(at_stop < config.sigma)
-        reason = jnp.where(st.success & ~truly, jnp.where(truly_at_stop, REASON_UNSETTLED, REASON_TRACKER),
-                           reason)
-        if tracking:  # no stop on success: on the path at the end; budget only when off it
-            reason = jnp.where(truly, REASON_NONE, REASON_BUDGET)
-        reason = jnp.where(fault, REASON_NUMERICAL, reason)
+        success, reason = stages.judge(st, final, at_stop, config.sigma, fault, tracking)
         res = {
-            "success": (truly if tracking else st.success & truly) & ~fault,
+            "success": success,
             "steps": st.steps,
             "explore_steps": st.explore_steps,
             "discovery_steps": st.discovery_steps,
