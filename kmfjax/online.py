@@ -309,7 +309,7 @@ def _programs(config, n: int, m: int, settles: bool):
     every ``OnlineController`` with these settings (one compilation per process, whatever the instances)."""
     ctrl = build(config)
     init = jax.jit(lambda key, S, noise: ctrl.init(key, n, m, S, noise, settles))
-    step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None))
+    step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None, config.budget))
     return init, step
 
 

@@ -36,7 +36,8 @@ class RampState:
 
 
 def make_ramp(config: RampConfig) -> registry.Controller:
-    """The controller's algorithm alone: no word of finished episodes (the engine's bookkeeping stops it)."""
+    """The controller's algorithm alone: no word of finished episodes nor of its budget (the episode's
+    bookkeeping stops it, ``kmfjax.control.bookkeeping.episode_step``)."""
 
     def init(key, n, m, S, tracker_noise, settles):
         return RampState(status=init_status(EXPLOIT), S=S)
@@ -45,11 +46,10 @@ def make_ramp(config: RampConfig) -> registry.Controller:
         assert aux is None  # a model-free controller is given poses only
         dist = dq_dist(observation, targets)
         reached = jnp.all(dist < config.sigma)
-        stop = reached | (state.status.steps >= config.budget)
-        b = jnp.where(stop, 0.0, config.gain) * jnp.ones(state.S.shape[1], state.S.dtype)
-        status = dataclasses.replace(state.status, phase=jnp.where(stop, DONE, EXPLOIT).astype(jnp.int32),
-                                     success=reached, steps=state.status.steps + (~stop).astype(jnp.int32),
-                                     reason=jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE).astype(jnp.int32))
+        b = jnp.where(reached, 0.0, config.gain) * jnp.ones(state.S.shape[1], state.S.dtype)
+        status = dataclasses.replace(state.status, phase=jnp.where(reached, DONE, EXPLOIT).astype(jnp.int32),
+                                     success=reached, steps=state.status.steps + (~reached).astype(jnp.int32),
+                                     reason=jnp.asarray(REASON_NONE, jnp.int32))
         return dataclasses.replace(state, status=status), b, {"phase": status.phase, "dist": dist}
 
     return registry.Controller(init=init, step=step, needs_S=False,

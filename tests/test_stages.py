@@ -98,3 +98,47 @@ def test_judge_gives_every_reason_on_the_true_poses():
     # A tracking task never stops on success: on the path at the end, or out at the budget.
     assert _judge(_status(EXPLOIT), near, [np.inf, np.inf], tracking=True) == (True, "none")
     assert _judge(_status(EXPLOIT), far, [np.inf, np.inf], tracking=True) == (False, REASONS[REASON_BUDGET])
+
+
+def _counter(reach_at=None):
+    """A controller that commands 1 on every frame and counts it, reaching (``DONE``, success) at step
+    ``reach_at``; it knows nothing of its budget."""
+    from kmfjax.control.interface import Controller
+
+    def step(state, observation, targets, aux):
+        reached = jnp.asarray(False) if reach_at is None else state.status.steps >= reach_at
+        status = dataclasses.replace(state.status, steps=state.status.steps + (~reached).astype(jnp.int32),
+                                     phase=jnp.where(reached, DONE, EXPLOIT).astype(jnp.int32), success=reached)
+        return dataclasses.replace(state, status=status), jnp.ones(2), {"phase": status.phase, "dist": jnp.zeros(1)}
+
+    return Controller(init=None, step=step, needs_S=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class _State:
+    status: object
+
+
+jax.tree_util.register_dataclass(_State, data_fields=["status"], meta_fields=[])
+
+
+def test_the_episode_stops_a_controller_that_does_not_count_its_budget():
+    from kmfjax.control.bookkeeping import episode_step
+
+    state = _State(init_status(EXPLOIT))
+    ctrl = _counter()
+    for _ in range(3):
+        state, b, info = episode_step(ctrl, state, None, None, None, 3)
+    assert int(state.status.steps) == 3 and int(state.status.phase) == EXPLOIT and np.asarray(b).all()
+    state, b, info = episode_step(ctrl, state, None, None, None, 3)  # the frame that starts out of budget
+    assert int(state.status.steps) == 3 and int(state.status.phase) == DONE
+    assert int(state.status.reason) == REASON_BUDGET and not bool(state.status.success)
+    assert not np.asarray(b).any() and int(info["phase"]) == DONE and bool(info["done"])
+    # A step that stops by itself on that frame (reached at the last step) keeps its own stop.
+    state = _State(dataclasses.replace(init_status(EXPLOIT), steps=jnp.asarray(3, jnp.int32)))
+    state, b, _ = episode_step(_counter(reach_at=3), state, None, None, None, 3)
+    assert bool(state.status.success) and int(state.status.reason) == REASON_NONE and not np.asarray(b).any()
+    # Without a budget, the episode never stops it.
+    state = _State(dataclasses.replace(init_status(EXPLOIT), steps=jnp.asarray(99, jnp.int32)))
+    state, b, _ = episode_step(ctrl, state, None, None, None)
+    assert int(state.status.phase) == EXPLOIT and int(state.status.steps) == 100

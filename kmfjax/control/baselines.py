@@ -35,7 +35,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_NONE, REASON_NUMERICAL, check_episode_settings
 from kmfjax.dq import dq_dist, dq_twist
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.registry import Controller, register
@@ -188,19 +188,18 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
                                                    state.confirm_frames, seen & ~probing, status.tracking)
     numerical = ~jnp.all(jnp.isfinite(J))
-    out_of_budget = status.steps >= config.budget
 
     inter = intermediate_target(obs, targets, config.step_size, dist)
     e = twist(obs, inter).reshape(-1)
     b_move = _dls_step(jacobian(J), e, config.damping, config.max_joint_step) * active
     b = jnp.where(probing, b_probe, b_move)
     numerical = numerical | ~jnp.all(jnp.isfinite(b))
-    stop = (reached & ~probing) | out_of_budget | numerical
+    stop = (reached & ~probing) | numerical  # out of budget, the episode stops it (bookkeeping.episode_step)
     b = jnp.where(stop, jnp.zeros_like(b), b)
     sent = ~stop & jnp.any(b != 0)
     counted = ~stop & (~probing | (jnp.sum(jnp.abs(b)) > 0))
     phase = jnp.where(stop, DONE, jnp.where(probing, EXPLORE, EXPLOIT)).astype(jnp.int32)
-    reason = jnp.where(numerical, REASON_NUMERICAL, jnp.where(stop & ~reached, REASON_BUDGET, REASON_NONE))
+    reason = jnp.where(numerical, REASON_NUMERICAL, REASON_NONE)
     new = BaselineState(
         status=Status(
             phase=phase,
@@ -222,9 +221,8 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
         confirm_frames=state.confirm_frames,
         key=state.key,
     )
-    # A hold (a point missing, or confirming success): learn nothing, count the step; out of
-    # budget, stop.
-    held, hold_stop = held_status(status, out_of_budget)
+    # A hold (a point missing, or confirming success): learn nothing, count the step.
+    held, hold_stop = held_status(status)
     held = dataclasses.replace(state, status=held, confirmation=confirmation)
     new, b, shown = pause(~seen | confirming, held, new, b, hold_stop)
     return new, b, {"phase": shown, "dist": dist}

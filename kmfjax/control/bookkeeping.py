@@ -69,10 +69,13 @@ def start_tracking(state):
     return state._replace(status=status)
 
 
-def held_status(status: Status, out_of_budget, in_discovery=None) -> tuple[Status, jax.Array]:
+def held_status(status: Status, out_of_budget=None, in_discovery=None) -> tuple[Status, jax.Array]:
     """``(status, stop)`` of a held frame: the step is counted against the budget (a discovery step, with
     ``in_discovery``, is counted as one instead and never stops); out of budget (``stop``) the episode is
-    ``DONE`` for ``REASON_BUDGET``."""
+    ``DONE`` for ``REASON_BUDGET``. A controller that leaves the budget to the episode (``episode_step``'s
+    ``budget``) gives no ``out_of_budget``."""
+    if out_of_budget is None:
+        out_of_budget = jnp.asarray(False)
     stop = out_of_budget if in_discovery is None else out_of_budget & ~in_discovery
     counted = ~stop if in_discovery is None else ~stop & ~in_discovery
     status = dataclasses.replace(
@@ -99,13 +102,22 @@ def default_idle_info(info: dict) -> dict:
     return {k: (v if k == "dist" else jnp.zeros_like(v)) for k, v in info.items()}
 
 
-def episode_step(controller: Controller, state, observation, targets, aux=None):
+def _with_status(state, status):
+    return dataclasses.replace(state, status=status) if dataclasses.is_dataclass(state) else state._replace(status=status)
+
+
+def episode_step(controller: Controller, state, observation, targets, aux=None, budget=None):
     """One frame of an episode: ``controller.step`` and the shared bookkeeping. Returns ``(state, b, info)``.
 
     A step whose returned state is ``DONE`` sends ``b = 0``; a state already ``DONE`` stays as it is, ``b`` is
     zero, and ``info`` is the
     controller's ``idle_info`` (``default_idle_info`` when it has none) with ``phase`` ``DONE``;
     ``info["done"]`` says whether the returned state is finished.
+
+    ``budget`` (the episode's): a frame that starts with ``status.steps >= budget`` and whose step does not say
+    ``DONE`` ends the episode there for ``REASON_BUDGET``: the state is the one before the step with that
+    status (``held_status``), and no command is sent. So a controller of one's own need not count its budget; a
+    step that says ``DONE`` on such a frame (reached at the last step, a numerical failure) keeps its own.
     """
     done = state.status.phase == DONE
     new, b, info = controller.step(state, observation, targets, aux)
@@ -113,7 +125,12 @@ def episode_step(controller: Controller, state, observation, targets, aux=None):
     early = state.status.tracking & (new.status.phase == DONE) & new.status.success
     status = dataclasses.replace(new.status, phase=jnp.where(early, state.status.phase, new.status.phase).astype(jnp.int32),
                                  success=new.status.success & ~early, tracking=state.status.tracking)
-    new = dataclasses.replace(new, status=status) if dataclasses.is_dataclass(new) else new._replace(status=status)
+    new = _with_status(new, status)
+    if budget is not None:  # out of budget, and the step did not stop: the episode stops it
+        over = (state.status.steps >= budget) & (new.status.phase != DONE)
+        spent = _with_status(state, held_status(state.status, jnp.asarray(True))[0])
+        new = jax.tree_util.tree_map(lambda s, nw: jnp.where(over, s, nw), spent, new)
+        info = {**info, "phase": jnp.where(over, DONE, info["phase"]).astype(jnp.int32)}
     new = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
     b = jnp.where(done | (new.status.phase == DONE), jnp.zeros_like(b), b)
     info = {k: v for k, v in info.items() if k != "done"}

@@ -17,7 +17,8 @@ The state is any pytree with a ``status`` field, a ``kmfjax.control.bookkeeping.
 counts, success, failure reason): the episode's bookkeeping, which the engine reads and owns. A
 ``step`` is the controller's algorithm alone: it is never called on a finished episode's behalf in
 any way that matters, because the shared step (``kmfjax.control.bookkeeping.episode_step``, used by the
-engine and by ``kmfjax.online``) freezes a state whose phase is ``DONE`` and sends zero commands.
+engine and by ``kmfjax.online``) freezes a state whose phase is ``DONE`` and sends zero commands, and
+ends the episode at its budget (a frame that starts with ``status.steps >= budget`` and does not stop).
 """
 
 from __future__ import annotations

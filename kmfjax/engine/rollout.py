@@ -133,7 +133,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
                                                    first if lead else None)
             aux = model_aux(pl, model, ps) if ctrl.needs_model else None
             aim, want = goal(i)
-            cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux)
+            cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux, config.budget)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
             # iteration keeps the controller's state and sends nothing.
             cs_new, b = stages.hold(fault | first | past, cs, cs_new, b)
