@@ -46,7 +46,7 @@ import numpy as np
 
 from kmfjax.control.episode import DONE, PHASES, REASONS
 from kmfjax.control.bookkeeping import episode_step, start_tracking
-from kmfjax.control.registry import build, spec_of
+from kmfjax.control.registry import build, needs_model, needs_S, spec_of
 from kmfjax.engine.jax_settings import matmul_precision as precision
 
 __all__ = ["OnlineController", "to_dq", "FORMATS", "QUAT_ORDERS", "UNIT_TOL"]
@@ -176,7 +176,7 @@ class OnlineController:
         self.config = config
         self.name = spec_of(config).name
         self._ctrl = build(config)
-        if self._ctrl.needs_model:
+        if needs_model(config):
             raise ValueError(f"controller {self.name!r} needs the robot's model (a model-based oracle); "
                              f"kmfjax.online runs model-free controllers only")
         self.n_points, self.n_actuators = int(n_points), int(n_actuators)
@@ -186,7 +186,7 @@ class OnlineController:
         if self.dtype == jnp.float64 and not jax.config.jax_enable_x64:
             raise ValueError("dtype=float64 needs JAX's x64 mode (jax.config.update('jax_enable_x64', True))")
         shape = (self.n_points, self.n_actuators)
-        if self._ctrl.needs_S:
+        if needs_S(config):
             if S is None:
                 raise ValueError(f"controller {self.name!r} needs S {shape} (which joints move which point); "
                                  f"give it, or let KMF find it with discovery='probe'")

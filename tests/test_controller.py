@@ -55,12 +55,12 @@ BATCH = 8
 def _rollout(config, dtype: str = "float32"):
     """``(T, jit(vmap(episode)))``: ``(keys (B,), targets (B, N, 8), lost (B, T, N)) -> (final q, state, trace)``."""
     ctrl = registry.build(config)
-    T = config.budget + ctrl.extra_steps(M) + 1 + EXTRA
+    T = config.budget + registry.extra_steps(config, M) + 1 + EXTRA
 
     def episode(key, targets, lost):
         dt = jnp.dtype(dtype)
         targets = targets.astype(dt)
-        S = jnp.asarray(S_TRUE, dt) if ctrl.needs_S else jnp.zeros((N, M), dt)
+        S = jnp.asarray(S_TRUE, dt) if registry.needs_S(config) else jnp.zeros((N, M), dt)
         cs = ctrl.init(key, N, M, S, jnp.zeros(2, dt), False)
 
         def body(carry, x):

@@ -52,11 +52,11 @@ def make_ramp(config: RampConfig) -> registry.Controller:
                                      reason=jnp.asarray(REASON_NONE, jnp.int32))
         return dataclasses.replace(state, status=status), b, {"phase": status.phase, "dist": dist}
 
-    return registry.Controller(init=init, step=step, needs_S=False,
+    return registry.Controller(init=init, step=step,
                                report=lambda state: {"ramp_steps": state.status.steps})
 
 
-registry.register("ramp", RampConfig, make_ramp)
+registry.register("ramp", RampConfig, make_ramp, needs_S=False)
 
 
 @pytest.fixture(scope="module")
@@ -116,10 +116,10 @@ def make_stubborn(config: StubbornConfig) -> registry.Controller:
         return dataclasses.replace(state, status=status), jnp.full(state.S.shape[1], 0.01, state.S.dtype), {
             "phase": status.phase, "dist": dq_dist(observation, targets), "gain": jnp.float32(1.0)}
 
-    return registry.Controller(init=init, step=step, needs_S=False)
+    return registry.Controller(init=init, step=step)
 
 
-registry.register("stubborn", StubbornConfig, make_stubborn)
+registry.register("stubborn", StubbornConfig, make_stubborn, needs_S=False)
 
 
 def test_a_controller_that_forgets_it_stopped_is_stopped_by_the_engine(planar):
@@ -173,6 +173,37 @@ def test_registry_lists_and_refuses():
         registry.register("ramp2", RampConfig, make_ramp)
     with pytest.raises(TypeError, match="no controller is registered for config Other"):
         registry.build(Other())
+
+
+def test_static_properties_are_the_specs_read_without_building():
+    """``needs_model``, ``needs_S`` and ``extra_steps`` come from the registered spec and the config alone."""
+    from kmfjax.control.baselines import BroydenConfig, DLSConfig
+    from kmfjax.control.kmf_config import KMFConfig
+
+    probe, oracle = KMFConfig(discovery="probe"), KMFConfig(discovery="oracle")
+    assert (registry.needs_S(probe), registry.needs_S(oracle)) == (False, True)
+    assert (registry.extra_steps(probe, 5), registry.extra_steps(oracle, 5)) == (10, 0)
+    assert (registry.extra_steps(BroydenConfig(), 5), registry.extra_steps(DLSConfig(), 5)) == (5, 0)
+    assert [registry.needs_model(c) for c in (probe, BroydenConfig(), DLSConfig(), RampConfig())] == [False, False, True, False]
+    assert (registry.needs_S(RampConfig()), registry.extra_steps(RampConfig(), 5)) == (False, 0)
+
+    @dataclasses.dataclass(frozen=True)
+    class Unbuildable:
+        sigma: float = 0.03
+        budget: int = 7
+        confirm: int = 3
+
+    def make(config):
+        raise AssertionError("the static properties must not build the controller")
+
+    from kmfjax.engine.config import n_iterations
+
+    registry.register("unbuildable", Unbuildable, make, needs_model=True, extra_steps=lambda c, m: m + c.budget)
+    try:
+        assert registry.needs_model(Unbuildable()) and registry.needs_S(Unbuildable())
+        assert n_iterations(Unbuildable(), 3) == 7 + (3 + 7) + 1
+    finally:  # the other tests list the registered controllers
+        registry._REGISTRY.pop("unbuildable")
 
 
 RAMP_YAML = """\

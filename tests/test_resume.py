@@ -111,6 +111,19 @@ def test_finished_run_is_not_run_again_and_another_config_is_refused(uninterrupt
     assert experiment.run(compose([*OVERRIDES, "progress=true", "engine.devices=0"]), d) == summary
 
 
+def test_a_key_added_later_leaves_the_fingerprint_of_runs_without_it():
+    """A run folder stored before ``plant.module`` existed still resumes: the key is left out while null."""
+    from kmfjax.app.store.run_store import fingerprint_config
+
+    before = {"budget": 30, "plant": {"mode": "kinematic"}}
+    now = {"budget": 30, "plant": {"mode": "kinematic", "module": None}}
+    assert fingerprint_config(before) == fingerprint_config(now)
+    own = fingerprint_config({"budget": 30, "plant": {"mode": "halfway", "module": "mine.halfway"}})
+    assert own[0] != fingerprint_config(before)[0] and own[1]["plant.module"] == "mine.halfway"
+    # Another null key is still part of it (only keys added after runs were stored are left out).
+    assert fingerprint_config({**before, "label": None})[0] != fingerprint_config(before)[0]
+
+
 def test_store_records_a_chunk_only_after_its_files(tmp_path):
     store = RunStore(tmp_path, {"a": 1, "engine": {"devices": 1}}, n_cells=1, episodes=5, chunk_size=2)
     assert [(c.start, c.stop) for c in store.plan] == [(0, 2), (2, 4), (4, 5)]

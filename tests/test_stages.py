@@ -111,7 +111,7 @@ def _counter(reach_at=None):
                                      phase=jnp.where(reached, DONE, EXPLOIT).astype(jnp.int32), success=reached)
         return dataclasses.replace(state, status=status), jnp.ones(2), {"phase": status.phase, "dist": jnp.zeros(1)}
 
-    return Controller(init=None, step=step, needs_S=False)
+    return Controller(init=None, step=step)
 
 
 @dataclasses.dataclass(frozen=True)

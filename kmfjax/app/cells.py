@@ -19,7 +19,7 @@ from kmfjax.engine import result_store
 from kmfjax.engine.rollout import oracle_assignment, run_episodes
 from kmfjax.app.config.plan import Cell, Plan
 from kmfjax.sim.plant import Plant, make_plant
-from kmfjax.control.registry import build
+from kmfjax.control.registry import needs_model
 from kmfjax.app.store.results import episodes_frame, steps_frame, tracking_columns
 from kmfjax.sim.robots import Robot
 from kmfjax.app.store.run_store import Chunk
@@ -99,7 +99,7 @@ def cell_inputs(p: Plan, cell: Cell, key, start: int = 0, count: int | None = No
     E = p.episodes - int(start) if count is None else int(count)
     tasks, target_id, columns = cell_tasks(p, cell, robot, final_plant, key, int(start), E)
     model = None
-    if build(p.controller).needs_model:
+    if needs_model(p.controller):
         model = make_plant(p.models[cell.arrangement], pcfg)
     return CellInputs(robot, plant, plant_after, model, tasks, target_id, oracle_assignment(robot, plant), columns)
 

@@ -222,9 +222,9 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
         key=state.key,
     )
     # A hold (a point missing, or confirming success): learn nothing, count the step.
-    held, hold_stop = held_status(status)
+    held, _ = held_status(status)  # the budget is the episode's (episode_step): a hold never stops here
     held = dataclasses.replace(state, status=held, confirmation=confirmation)
-    new, b, shown = pause(~seen | confirming, held, new, b, hold_stop)
+    new, b, shown = pause(~seen | confirming, held, new, b)
     return new, b, {"phase": shown, "dist": dist}
 
 
@@ -264,8 +264,7 @@ def broyden(config: BroydenConfig) -> Controller:
     return Controller(
         init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
                                                        settles=settles),
-        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets),
-        extra_steps=lambda m: int(m), needs_S=True, needs_model=False)
+        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets))
 
 
 def dls(config: DLSConfig) -> Controller:
@@ -274,9 +273,12 @@ def dls(config: DLSConfig) -> Controller:
     return Controller(
         init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
                                                        settles=settles),
-        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints, aux),
-        needs_S=True, needs_model=True)
+        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints, aux))
 
 
-register("broyden", BroydenConfig, broyden)
-register("dls", DLSConfig, dls)
+def _broyden_extra_steps(config: BroydenConfig, m: int) -> int:
+    return int(m)
+
+
+register("broyden", BroydenConfig, broyden, extra_steps=_broyden_extra_steps)
+register("dls", DLSConfig, dls, needs_model=True)

@@ -89,12 +89,14 @@ def held_status(status: Status, out_of_budget=None, in_discovery=None) -> tuple[
     return status, stop
 
 
-def pause(paused, held, new, b, stop):
+def pause(paused, held, new, b, stop=None):
     """``(state, b, phase)``: where ``paused``, the ``held`` state (``held_status``'s) and no command, else ``new``
-    and ``b``; ``phase`` is what the trace shows: ``HOLD`` on a held frame that did not stop (``stop``)."""
+    and ``b``; ``phase`` is what the trace shows: ``HOLD`` on a held frame that did not stop (``stop``, the
+    held frame's own stop from ``held_status``; ``None``: a hold never stops)."""
     state = jax.tree_util.tree_map(lambda h, nw: jnp.where(paused, h, nw), held, new)
     b = jnp.where(paused, jnp.zeros_like(b), b)
-    return state, b, jnp.where(paused & ~stop, HOLD, state.status.phase).astype(jnp.int32)
+    shown = paused if stop is None else paused & ~stop
+    return state, b, jnp.where(shown, HOLD, state.status.phase).astype(jnp.int32)
 
 
 def default_idle_info(info: dict) -> dict:

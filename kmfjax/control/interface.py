@@ -66,18 +66,13 @@ class Aux(NamedTuple):
     jacobian: Callable[[Any], Any]
 
 
-def _no_extra_steps(m: int) -> int:
-    return 0
-
-
 @dataclasses.dataclass(frozen=True)
 class Controller:
     """One controller's pure functions.
 
     - ``init`` (``Init``) and ``step`` (``Step``): see the module docstring.
-    - ``extra_steps(m) -> int``: scan steps the controller may take beyond the budget (KMF's probe
-      discovery: ``2 m``; Broyden: up to ``m`` probe steps of actuators that move no point, which it skips).
-    - ``needs_S``: it takes the oracle assignment; ``needs_model``: it is given an ``Aux`` (DLS).
+    - Its static properties (``needs_model``, ``needs_S``, ``extra_steps``) are not here but on its
+      registered spec (``kmfjax.control.registry.ControllerSpec``): the engine reads them before it builds it.
     - ``on_change(state, reset) -> state`` or ``None``: what it does at a mid-episode change of the robot
       when the run asks for a reset (``reset``: a boolean array; KMF empties its memory).
     - ``report(state) -> dict`` or ``None``: extra per-episode results (KMF: ``memory_size`` and the
@@ -90,9 +85,6 @@ class Controller:
 
     init: Init
     step: Step
-    extra_steps: Callable[[int], int] = _no_extra_steps
-    needs_S: bool = True
-    needs_model: bool = False
     on_change: Callable[[Any, Any], Any] | None = None
     report: Callable[[Any], dict] | None = None
     idle_info: Callable[[dict], dict] | None = None

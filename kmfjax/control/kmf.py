@@ -362,8 +362,7 @@ def controller(config: KMFConfig) -> Controller:
     def report(state):
         return {"memory_size": jnp.sum(state.memory.valid.astype(jnp.int32)), "S": state.S}
 
-    return Controller(init=init_fn, step=step_fn, extra_steps=(lambda m: 0 if oracle else 2 * int(m)),
-                      needs_S=oracle, needs_model=False, on_change=on_change, report=report, idle_info=idle_info)
+    return Controller(init=init_fn, step=step_fn, on_change=on_change, report=report, idle_info=idle_info)
 
 
 def idle_info(info: dict) -> dict:
@@ -374,4 +373,12 @@ def idle_info(info: dict) -> dict:
     return {**info, **zeros, **none}
 
 
-register("kmf", KMFConfig, controller, groups=("regression",))
+def _uses_oracle(config: KMFConfig) -> bool:
+    return config.discovery == "oracle"
+
+
+def _discovery_steps(config: KMFConfig, m: int) -> int:
+    return 0 if config.discovery == "oracle" else 2 * int(m)
+
+
+register("kmf", KMFConfig, controller, groups=("regression",), needs_S=_uses_oracle, extra_steps=_discovery_steps)

@@ -25,11 +25,6 @@ imported on the first lookup.
   joint positions, the plant the controller believes in and that plant's
   task Jacobian (``jacobian(q)``; the model-based oracle reads them; a
   model-free controller structurally cannot).
-- ``extra_steps(m) -> int``: scan steps the controller may take beyond the
-  budget, steps that do not count against it (KMF with ``discovery="probe"``:
-  its ``2 m`` discovery steps; Broyden: up to ``m``, the probe turns of the
-  inactive actuators, which send no command; its probes of active actuators
-  count against the budget).
 - ``on_change(state, reset) -> state`` or ``None``: what it does at a
   mid-episode change of the robot (``scenario.change_step``) when the run
   asks for a reset (``reset``: a boolean array; KMF empties its memory).
@@ -41,6 +36,13 @@ imported on the first lookup.
 The types (``Controller``, ``Aux``, ``ControllerConfig``, ``Init``, ``Step``,
 ``State``) are in ``kmfjax.control.interface``; the first three are
 re-exported here.
+
+**Its static properties** are its spec's (``ControllerSpec``, given to ``register``), so that the
+engine reads them without building it: ``needs_model`` (it is given an ``Aux``), ``needs_S(config)``
+(it takes the oracle assignment) and ``extra_steps(config, m) -> int``, scan steps it may take beyond
+the budget, steps that do not count against it (KMF with ``discovery="probe"``: its ``2 m`` discovery
+steps; Broyden: up to ``m``, the probe turns of the inactive actuators, which send no command; its
+probes of active actuators count against the budget).
 
 **The state** is any pytree with a ``status`` field, a
 ``kmfjax.control.bookkeeping.Status`` (``phase``: ``kmfjax.control.episode.PHASES``,
@@ -63,7 +65,7 @@ dynamic plant still settles to the end of the scan.
 
     def make(config: GainConfig) -> kmfjax.control.registry.Controller: ...
 
-    kmfjax.control.registry.register("gain", GainConfig, make)
+    kmfjax.control.registry.register("gain", GainConfig, make, needs_S=False)
 
 From the command line, a controller YAML names the module that registers it
 (``module``), which the plan imports: ``{name: gain, module: mypkg.gain,
@@ -79,7 +81,8 @@ from typing import Any, Callable
 from kmfjax.control.interface import Aux, Controller, ControllerConfig  # noqa: F401  (the interface, re-exported)
 from kmfjax.control.episode import SharedSettings
 
-__all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of", "SHARED"]
+__all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of",
+           "needs_model", "needs_S", "extra_steps", "SHARED"]
 
 #: Settings every controller takes from the run's top-level keys, not from ``controller.*``: the fields of
 #: ``kmfjax.control.episode.SharedSettings`` (``sigma``, ``budget``, ``confirm``), their one definition.
@@ -89,18 +92,38 @@ SHARED = tuple(f.name for f in dataclasses.fields(SharedSettings))
 _BUILTIN_MODULES = ("kmfjax.control.kmf", "kmfjax.control.baselines")
 
 
+def _always(config) -> bool:
+    return True
+
+
+def _no_extra_steps(config, m: int) -> int:
+    return 0
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerSpec:
     """A registered controller: ``name``, its settings' dataclass ``config`` and ``make(config) -> Controller``.
 
     ``groups``: fields of ``config`` that are built from top-level config groups of the same name
     (KMF's ``regression``), each a dataclass made from that group's keys.
+
+    Its static properties, which the engine reads before it builds anything (``needs_model``,
+    ``needs_S``, ``extra_steps``; also the module functions of those names, given a config):
+
+    - ``needs_model``: it is given an ``Aux`` (the joints, its model and that model's Jacobian: DLS);
+    - ``needs_S(config) -> bool``: it takes the oracle assignment ``S`` (else ``init`` gets zeros);
+    - ``extra_steps(config, m) -> int``: scan steps beyond the budget it may take, steps that do not count
+      against it (KMF's probe discovery: ``2 m``; Broyden: up to ``m`` skipped probes of actuators that
+      move no point).
     """
 
     name: str
     config: type
     make: Callable[[Any], Controller]
     groups: tuple[str, ...] = ()
+    needs_model: bool = False
+    needs_S: Callable[[Any], bool] = _always
+    extra_steps: Callable[[Any, int], int] = _no_extra_steps
 
     def settings(self) -> tuple[str, ...]:
         """The keys of ``controller.*`` this controller has (its config's fields less the shared and group ones)."""
@@ -111,8 +134,12 @@ _REGISTRY: dict[str, ControllerSpec] = {}
 _loaded = False
 
 
-def register(name: str, config: type, make: Callable[[Any], Controller], groups=()) -> ControllerSpec:
-    """Register ``make`` under ``name`` for configs of the frozen dataclass ``config``.
+def register(name: str, config: type, make: Callable[[Any], Controller], groups=(), *, needs_model: bool = False,
+             needs_S: bool | Callable[[Any], bool] = True,
+             extra_steps: Callable[[Any, int], int] | None = None) -> ControllerSpec:
+    """Register ``make`` under ``name`` for configs of the frozen dataclass ``config``, with its static
+    properties (``ControllerSpec``): ``needs_model``, ``needs_S`` (a bool, or a function of the config) and
+    ``extra_steps(config, m)`` (default: none).
 
     Registering a name again with the same config class replaces it (a reloaded module); a name or a config
     class already registered for another controller is an error.
@@ -129,9 +156,15 @@ def register(name: str, config: type, make: Callable[[Any], Controller], groups=
     for other in _REGISTRY.values():
         if other.config is config and other.name != name:
             raise ValueError(f"config {config.__name__} is already registered as controller {other.name!r}")
-    spec = ControllerSpec(str(name), config, make, tuple(groups))
+    takes_S = needs_S if callable(needs_S) else (_always if needs_S else _never)
+    spec = ControllerSpec(str(name), config, make, tuple(groups), bool(needs_model), takes_S,
+                          _no_extra_steps if extra_steps is None else extra_steps)
     _REGISTRY[spec.name] = spec
     return spec
+
+
+def _never(config) -> bool:
+    return False
 
 
 def _load_builtins() -> None:
@@ -169,3 +202,18 @@ def spec_of(config) -> ControllerSpec:
 def build(config) -> Controller:
     """The ``Controller`` for ``config`` (an instance of a registered config class)."""
     return spec_of(config).make(config)
+
+
+def needs_model(config) -> bool:
+    """Whether the controller of ``config`` is given an ``Aux`` (its spec's ``needs_model``)."""
+    return spec_of(config).needs_model
+
+
+def needs_S(config) -> bool:
+    """Whether the controller of ``config`` takes the oracle assignment (its spec's ``needs_S``)."""
+    return bool(spec_of(config).needs_S(config))
+
+
+def extra_steps(config, m: int) -> int:
+    """Scan steps beyond the budget the controller of ``config`` may take with ``m`` actuators (its spec's)."""
+    return int(spec_of(config).extra_steps(config, int(m)))

@@ -14,7 +14,7 @@ import dataclasses
 from typing import Literal
 
 from kmfjax._choices import check_choices
-from kmfjax.control.registry import build
+from kmfjax.control.registry import extra_steps
 from kmfjax.engine.traced import structure
 from kmfjax.sim.tracker import check_tracker
 
@@ -90,9 +90,9 @@ class EngineConfig:
 
 
 def n_iterations(config, m: int) -> int:
-    """Scan length: the budget, the steps the controller takes beyond it (``Controller.extra_steps``: KMF's
+    """Scan length: the budget, the steps the controller takes beyond it (its spec's ``extra_steps``: KMF's
     discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
-    return int(config.budget) + int(build(config).extra_steps(m)) + 1
+    return int(config.budget) + extra_steps(config, m) + 1
 
 
 #: The budgets a scan is compiled for when the budget is data (``EngineConfig.traced_numbers``): a budget runs

@@ -46,7 +46,7 @@ from kmfjax.control.episode import DONE
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
-from kmfjax.control.registry import build, spec_of
+from kmfjax.control.registry import build, needs_model, needs_S, spec_of
 from kmfjax.engine.traced import numbers, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
 from kmfjax.engine.loop import EPISODES_AXIS, episode_loop
@@ -91,6 +91,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         if bucketed:
             config = with_budget(config, extra["budget"])
         ctrl = build(config)
+        with_model = needs_model(config)
         n, m = plant.n_points, plant.n_joints
         # A kinematic or quasi-static plant starts unobserved and the scan opens with an extra iteration (-1)
         # that actuates by zero, computing the start pose with the loop's own kinematics (or settle), and whose
@@ -131,7 +132,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
             fault = fault | (~jnp.all(jnp.isfinite(true_obs)) & ~first)
             obs, lost, left = stages.tracker_frame(true_obs, i, left, nkey, dkey, extra["noise"], extra["dropout"],
                                                    first if lead else None)
-            aux = model_aux(pl, model, ps) if ctrl.needs_model else None
+            aux = model_aux(pl, model, ps) if with_model else None
             aim, want = goal(i)
             cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux, config.budget)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
@@ -237,7 +238,7 @@ def run_episodes(
       progress: optional callable ``(episodes_done, total)`` after each chunk.
       plant_batched: ``plant`` carries one robot variant per episode
         (``stack_plants``); its arrays have the leading axis ``B``.
-      model: the plant a model-based controller (``Controller.needs_model``, e.g. DLS) uses for its
+      model: the plant a model-based controller (its spec's ``needs_model``, e.g. DLS) uses for its
         Jacobian (default: the true ``plant``); give the nominal robot's
         plant to study a mis-specified model. Ignored by the others.
       plant_after: with ``engine.change_step > 0``, the robot from that step
@@ -268,8 +269,7 @@ def run_episodes(
                          "(experiment runs do this) and make the plant there too")
     tasks = dataclasses.replace(tasks, targets=np.asarray(tasks.targets).astype(dtype),
                                 path=None if tasks.path is None else np.asarray(tasks.path).astype(dtype))
-    ctrl = build(config)
-    if ctrl.needs_S:
+    if needs_S(config):
         if S is None:
             raise ValueError("this controller needs S (the oracle assignment): use engine.oracle_assignment(robot, plant)")
         S = np.asarray(S, dtype)
@@ -287,12 +287,12 @@ def run_episodes(
         sizes = {x.shape[0] for x in jax.tree_util.tree_leaves(plant)}
         if sizes != {B}:
             raise ValueError(f"a batched plant must have one variant per task ({B}), got leading sizes {sorted(sizes)}")
-    if ctrl.needs_model and model is None:
+    if needs_model(config) and model is None:
         if plant_batched:
             raise ValueError(f"controller {spec_of(config).name!r} with per-episode robot variants needs model= "
                              "(the plant it believes in)")
         model = plant
-    if not ctrl.needs_model:
+    if not needs_model(config):
         model = None
     change = int(engine.change_step) > 0
     if change != (plant_after is not None):

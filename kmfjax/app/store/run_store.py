@@ -45,12 +45,16 @@ from pathlib import Path
 import pandas as pd
 
 __all__ = ["Chunk", "RunStore", "atomic_write", "file_sha256", "fingerprint_config", "is_complete", "run_lock", "RunLocked",
-           "IGNORED_KEYS", "SUMMARY", "EPISODES", "LOCK"]
+           "IGNORED_KEYS", "NULL_UNLESS_SET", "SUMMARY", "EPISODES", "LOCK"]
 
 FORMAT = 1
 log = logging.getLogger("kmfjax")
 # Keys that cannot change any episode's result (device count: tests/test_sharding.py).
 IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache", "engine.programs")
+# Keys added after runs were stored, whose null default is how every earlier run behaved: left out of the
+# fingerprint while null, so that a run folder from before the key still resumes (``plant.module``: a plant
+# mode of one's own).
+NULL_UNLESS_SET = ("plant.module",)
 
 
 SUMMARY, EPISODES, LOCK, MANIFEST = "summary.json", "episodes.parquet", "run.lock", "manifest.json"
@@ -141,8 +145,10 @@ def _flatten(d, prefix=""):
 
 
 def fingerprint_config(config: dict) -> tuple[str, dict]:
-    """``(sha256, flat)`` of a resolved config ``dict``, without ``IGNORED_KEYS``."""
-    flat = {k: v for k, v in _flatten(config).items() if k not in IGNORED_KEYS}
+    """``(sha256, flat)`` of a resolved config ``dict``, without ``IGNORED_KEYS`` and without the
+    ``NULL_UNLESS_SET`` keys that are null."""
+    flat = {k: v for k, v in _flatten(config).items()
+            if k not in IGNORED_KEYS and not (k in NULL_UNLESS_SET and v is None)}
     text = json.dumps(flat, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest(), json.loads(text)
 

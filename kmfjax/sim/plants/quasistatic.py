@@ -14,7 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from kmfjax.sim.plants import settle
-from kmfjax.sim.plants.protocol import PlantMode, PlantState, _actuate, observe, register_plant, unobserved
+from kmfjax.sim.plants.protocol import PlantMode, PlantState, observe, register_plant, unobserved
+from kmfjax.sim.plants.protocol import actuate as actuate_plant
 
 __all__ = ["QuasiStatic", "QUASISTATIC", "settled_jacobian"]
 
@@ -42,7 +43,7 @@ class QuasiStatic(PlantMode):
         ``substeps`` steps): that is the engine's opening iteration, and it runs as one (one compiled settle serves
         ``reset`` and ``actuate``)."""
         start = unobserved(plant, q0)
-        return _actuate(plant, start, np.zeros(start.command.shape, start.command.dtype), True)
+        return actuate_plant(plant, start, np.zeros(start.command.shape, start.command.dtype), True)
 
     def actuate(self, plant, state, b, opening):
         command = jnp.clip(state.command + b, plant.joint_range[:, 0], plant.joint_range[:, 1])
@@ -58,9 +59,6 @@ class QuasiStatic(PlantMode):
     def poses_at(self, plant, q):
         """The poses the robot settles at under the command ``q`` (clipped) from its straight pose, as ``reset``."""
         return observe(plant, self.reset(plant, q))
-
-    def model_input(self, plant, state):
-        return state.command
 
     def model_jacobian(self, model, state, u):
         return settled_jacobian(model, state, u)
