@@ -99,12 +99,12 @@ def time_batch(p, c, key, B: int) -> dict:
     tasks = _take(c.tasks, B)
     engine = dataclasses.replace(p.engine, chunk_size=B)
     t0 = time.perf_counter()
-    run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine)
+    run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine, episode=p.episode)
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine)
+    res = run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=engine, episode=p.episode)
     wall = time.perf_counter() - t0
-    T = n_iterations(p.controller, c.plant.n_joints)
+    T = n_iterations(p.controller, p.episode, c.plant.n_joints)
     return {
         "batch": B,
         "compile_s": max(first - wall, 0.0),
@@ -343,9 +343,9 @@ def main(argv=None):
     if R > 0:
         tasks = _take(c.tasks, R)
         # The reference implements the paper's controller (kmf_paper), whatever the engine runs.
-        paper = plan(kmfjax.compose(["experiment=robustness", "controller=kmf_paper", *extra])).controller
+        paper = plan(kmfjax.compose(["experiment=robustness", "controller=kmf_paper", *extra]))
         t0 = time.perf_counter()
-        ref = reference.run_episodes(c.robot, tasks, c.S, paper, seed=int(cfg.seed))
+        ref = reference.run_episodes(c.robot, tasks, c.S, paper.controller, seed=int(cfg.seed), episode=paper.episode)
         wall = time.perf_counter() - t0
         print(f"\nReference (NumPy + SciPy SLSQP + C MuJoCo, sequential; the paper's controller, kmf_paper) on the "
               f"first {R} targets:")
@@ -362,7 +362,7 @@ def main(argv=None):
         full = next((r for r in rows if r["plant"] == "kinematic" and r["batch"] == B), None)
         if full is None:
             full = {"plant": "kinematic", **time_batch(p, c, key, B)}
-        T = n_iterations(p.controller, c.plant.n_joints)
+        T = n_iterations(p.controller, p.episode, c.plant.n_joints)
         split = step_split(p, c, key, B, full["run_s"] / T)
         with pd.option_context("display.float_format", "{:.4g}".format):
             print(f"\nOne engine step at batch {B} (kinematic plant), per step of the whole batch:")

@@ -26,6 +26,7 @@ import pandas as pd
 
 from kmfjax import online
 from kmfjax.sim import robots
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.engine.rollout import oracle_assignment
 from kmfjax.sim.plant import make_plant, poses_at
@@ -42,8 +43,9 @@ def latency(n_points: int, steps: int = 1000, k: int = 12) -> dict:
     robot = robots.make("continuum9", sites=SITES[n_points])
     plant = make_plant(robot)
     S = oracle_assignment(robot, plant)
-    cfg = KMFConfig(k=k, budget=10 * steps)
-    ctrl = online.OnlineController(cfg, plant.n_points, plant.n_joints, S=np.asarray(S), key=0)
+    cfg = KMFConfig(k=k)
+    ctrl = online.OnlineController(cfg, plant.n_points, plant.n_joints, S=np.asarray(S), key=0,
+                                   episode=EpisodeSettings(budget=10 * steps))
     pose = jax.jit(poses_at)
     far = np.array(pose(plant, jnp.full(9, 0.3)))
     # The same orientations at (10, 0, 0) m: unreachable.

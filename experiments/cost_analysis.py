@@ -65,7 +65,8 @@ def episode_program(p, c, key, B: int):
     program_store.call = capture
     try:
         tasks = jax.tree_util.tree_map(lambda x: np.asarray(x)[:B], c.tasks)
-        run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=dataclasses.replace(p.engine, chunk_size=B))
+        run_episodes(c.plant, tasks, p.controller, key, S=c.S, engine=dataclasses.replace(p.engine, chunk_size=B),
+                     episode=p.episode)
     except _Captured:
         pass
     finally:
@@ -144,7 +145,7 @@ def main(argv=None):
         reg = dataclasses.replace(p.controller.regression, qp_iterations=args.qp_iterations)
         p = dataclasses.replace(p, controller=dataclasses.replace(p.controller, regression=reg))
     B = args.batch
-    T = n_iterations(p.controller, c.plant.n_joints)
+    T = n_iterations(p.controller, p.episode, c.plant.n_joints)
     print(f"device: {device_name()}; jax {jax.__version__}; batch {B}, {T} iterations per episode; "
           f"overrides {args.overrides or 'none'}; qp_iterations {p.controller.regression.qp_iterations}; "
           f"unrolled {regression.UNROLL}", flush=True)

@@ -38,6 +38,7 @@ import numpy as np
 
 from kmfjax import online
 from kmfjax.sim import robots
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.reference.dq import dq_dist, dq_from_mujoco
 
@@ -108,9 +109,9 @@ def run(seed: int = 0, steps: int = 200, period: float = 0.008, noise=(0.0, 0.0)
     final = dist[-1]
     if not quiet:
         print(f"{'reached' if ctrl.success else 'stopped: ' + ctrl.reason} after {ctrl.steps} steps; "
-              f"true distances {np.round(final, 4).tolist()} (sigma {cfg.sigma})")
+              f"true distances {np.round(final, 4).tolist()} (sigma {ctrl.episode.sigma})")
     return {"success": ctrl.success, "reason": ctrl.reason, "steps": ctrl.steps, "dist": np.asarray(dist),
-            "truly": bool(np.all(final < cfg.sigma))}
+            "truly": bool(np.all(final < ctrl.episode.sigma))}
 
 
 def run_path(shape: str = "circle", seed: int = 0, steps: int = 250, period: float = 0.008, noise=(0.0, 0.0),
@@ -136,8 +137,9 @@ def run_path(shape: str = "circle", seed: int = 0, steps: int = 250, period: flo
     path = np.asarray(tasks.path[0], np.float64)  # (T, 1, 8)
     frames = np.asarray(dq_to_matrix(tasks.path[0]), np.float64)  # (T, 1, 4, 4)
     mujoco.mj_forward(model, data)
-    ctrl = online.OnlineController(KMFConfig(budget=steps), 1, robot.n_joints, S=robot.assignment(), key=seed,
-                                   tracker_noise=noise, settles=True, tracking=True)
+    ctrl = online.OnlineController(KMFConfig(), 1, robot.n_joints, S=robot.assignment(), key=seed,
+                                   tracker_noise=noise, settles=True, tracking=True,
+                                   episode=EpisodeSettings(budget=steps))
     lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
     substeps = max(1, round(period / model.opt.timestep))
     pos, rot, dist = [], [], []
@@ -164,7 +166,7 @@ def run_path(shape: str = "circle", seed: int = 0, steps: int = 250, period: flo
             t_next += period
             time.sleep(max(0.0, t_next - time.perf_counter()))
     pos, rot, dist = np.asarray(pos)[None], np.asarray(rot)[None], np.asarray(dist)[None]
-    met = tracking_metrics(pos, rot, dist, ctrl.config.sigma)
+    met = tracking_metrics(pos, rot, dist, ctrl.episode.sigma)
     out = {"pos": pos[0], "rot": rot[0], "lock_on": int(met["lock_on"][0]), "rmse_pos_mm": float(met["rmse_pos_mm"][0, 0]),
            "rmse_rot_deg": float(met["rmse_rot_deg"][0, 0]), "path_reach_mm": float(1e3 * np.asarray(reach)[0, 0])}
     if not quiet:

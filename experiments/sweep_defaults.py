@@ -19,7 +19,9 @@ import jax
 import numpy as np
 
 from kmfjax.sim import robots
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
+from kmfjax.control.registry import SHARED
 from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
 from kmfjax.sim.plant import PlantConfig, make_plant
 from kmfjax.analysis.stats import wilson_interval
@@ -59,9 +61,12 @@ def main(argv=None):
     print(f"{'setting':<40}{'success':>9}{'95% CI':>16}{'median steps':>14}{'explore':>9}{'s':>7}")
     for combo in itertools.product(*values) if keys else [()]:
         over = dict(zip(keys, combo))
-        cfg = KMFConfig(**{**base, **over})
+        settings = {**base, **over}  # the episode's (sigma, budget, confirm) and the controller's
+        episode = EpisodeSettings(**{k: v for k, v in settings.items() if k in SHARED})
+        cfg = KMFConfig(**{k: v for k, v in settings.items() if k not in SHARED})
         t0 = time.perf_counter()
-        res = run_episodes(plant, tasks, cfg, jax.random.key(0), S=S, engine=EngineConfig(chunk_size=min(256, args.episodes)))
+        res = run_episodes(plant, tasks, cfg, jax.random.key(0), S=S, engine=EngineConfig(chunk_size=min(256, args.episodes)),
+                           episode=episode)
         wall = time.perf_counter() - t0
         s = int(res["success"].sum())
         lo, hi = wilson_interval(s, args.episodes)

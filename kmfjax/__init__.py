@@ -29,6 +29,7 @@ _LAZY = {
     # the controller interface
     "Controller": ("kmfjax.control.registry", "Controller"),
     "register": ("kmfjax.control.registry", "register"),
+    "EpisodeSettings": ("kmfjax.control.episode", "EpisodeSettings"),
     # the engine
     "EngineConfig": ("kmfjax.engine.rollout", "EngineConfig"),
     "run_episodes": ("kmfjax.engine.rollout", "run_episodes"),

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kmfjax.control.episode import DONE, PHASES, REASONS
+from kmfjax.control.episode import DONE, PHASES, REASONS, EpisodeSettings
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.control.registry import build, needs_model, needs_S, spec_of
 from kmfjax.engine.jax_settings import matmul_precision as precision
@@ -165,17 +165,19 @@ class OnlineController:
       matmul_precision: how float32 matrix products are traced, as the engine's
         ``EngineConfig.matmul_precision``: ``"highest"`` (default) computes them in float32 on every
         platform; ``"default"`` leaves JAX's choice (TensorFloat-32 on recent NVIDIA GPUs).
+      episode: the episode's settings (``kmfjax.EpisodeSettings``: the success threshold ``sigma``, the step
+        ``budget`` and the ``confirm`` frames), as the engine's ``run_episodes``'s ``episode``.
     """
 
     def __init__(self, config, n_points: int, n_actuators: int, S=None, *, key=0, tracker_noise=(0.0, 0.0),
                  settles: bool = False, dtype=jnp.float32, tracking: bool = False,
-                 matmul_precision: str = "highest"):
+                 matmul_precision: str = "highest", episode: EpisodeSettings = EpisodeSettings()):
         if matmul_precision not in ("highest", "default"):
             raise ValueError(f"matmul_precision must be 'highest' or 'default', got {matmul_precision!r}")
         self.matmul_precision = matmul_precision
         self.config = config
+        self.episode = episode
         self.name = spec_of(config).name
-        self._ctrl = build(config)
         if needs_model(config):
             raise ValueError(f"controller {self.name!r} needs the robot's model (a model-based oracle); "
                              f"kmfjax.online runs model-free controllers only")
@@ -200,7 +202,7 @@ class OnlineController:
             raise ValueError(f"tracker_noise must be (position std, rotation std), got {tracker_noise!r}")
         self._settles = bool(settles)
         self.tracking = bool(tracking)
-        self._init, self._step = _programs(config, self.n_points, self.n_actuators, self._settles)
+        self._init, self._step = _programs(config, episode, self.n_points, self.n_actuators, self._settles)
         self.steps = 0
         self.info: dict = {}
         self.reset()
@@ -264,7 +266,7 @@ class OnlineController:
 
     # -- keeping what it learned ----------------------------------------------------------------
     def _meta(self) -> dict:
-        return {"controller": self.name, "config": repr(self.config), "n_points": self.n_points,
+        return {"controller": self.name, "config": repr(self.config), "episode": repr(self.episode), "n_points": self.n_points,
                 "n_actuators": self.n_actuators, "dtype": self.dtype.name}
 
     def save(self, path) -> Path:
@@ -304,12 +306,13 @@ class OnlineController:
 
 
 @functools.lru_cache(maxsize=32)
-def _programs(config, n: int, m: int, settles: bool):
-    """The jitted ``init`` and ``step`` of ``config`` for ``n`` points and ``m`` actuators, shared by
-    every ``OnlineController`` with these settings (one compilation per process, whatever the instances)."""
-    ctrl = build(config)
+def _programs(config, episode, n: int, m: int, settles: bool):
+    """The jitted ``init`` and ``step`` of ``config`` in episodes of ``episode`` for ``n`` points and ``m``
+    actuators, shared by every ``OnlineController`` with these settings (one compilation per process, whatever
+    the instances)."""
+    ctrl = build(config, episode)
     init = jax.jit(lambda key, S, noise: ctrl.init(key, n, m, S, noise, settles))
-    step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None, config.budget))
+    step = jax.jit(lambda state, obs, targets: episode_step(ctrl, state, obs, targets, None, episode.budget))
     return init, step
 
 

@@ -130,7 +130,7 @@ def test_probe_discovery_finds_the_routing_assignment_and_dls_reaches_its_target
     key = jax.random.key(p.seed)
     c = cell_inputs(p, p.cells[0], key)
     assert c.S.shape == (2, 6) and c.S.all()  # the routing's
-    res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine)
+    res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine, episode=p.episode)
     assert int(res["success"].sum()) >= 6
     assert (res["discovery_steps"] == 12).all()  # two probes an actuator
     np.testing.assert_array_equal(res["S"], np.broadcast_to(c.S, res["S"].shape))  # probes found the routing's S

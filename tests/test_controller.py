@@ -20,7 +20,7 @@ from kmfjax.control.bookkeeping import episode_step
 from kmfjax.control.baselines import BroydenConfig
 from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig
 from kmfjax.dq import dq_dist, dq_from_pose
-from kmfjax.control.episode import DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE
+from kmfjax.control.episode import DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, REASON_BUDGET, REASON_NONE, EpisodeSettings
 
 M = 3
 L = np.asarray([0.35, 0.3, 0.25])
@@ -29,8 +29,10 @@ N = len(SITES)
 #: Point i is moved by the joints up to its link.
 S_TRUE = np.asarray([[1.0 if j < s else 0.0 for j in range(M)] for s in SITES], np.float32)
 
-KMF = KMFConfig(budget=120)
-BROYDEN = BroydenConfig(budget=120)
+KMF = KMFConfig()
+BROYDEN = BroydenConfig()
+#: The episode's settings of every run here.
+EPISODE = EpisodeSettings(budget=120)
 
 
 def poses(q: jax.Array) -> jax.Array:
@@ -54,8 +56,8 @@ BATCH = 8
 @functools.lru_cache(maxsize=None)
 def _rollout(config, dtype: str = "float32"):
     """``(T, jit(vmap(episode)))``: ``(keys (B,), targets (B, N, 8), lost (B, T, N)) -> (final q, state, trace)``."""
-    ctrl = registry.build(config)
-    T = config.budget + registry.extra_steps(config, M) + 1 + EXTRA
+    ctrl = registry.build(config, EPISODE)
+    T = EPISODE.budget + registry.extra_steps(config, M) + 1 + EXTRA
 
     def episode(key, targets, lost):
         dt = jnp.dtype(dtype)
@@ -109,7 +111,7 @@ def test_kmf_reaches_random_targets(dtype):
     assert q.dtype == jnp.dtype(dtype)
     ok = np.asarray(cs.status.success)
     assert ok.sum() >= 7, (ok, np.asarray(cs.status.steps))
-    assert np.all(np.asarray(final)[ok] < KMF.sigma)
+    assert np.all(np.asarray(final)[ok] < EPISODE.sigma)
     assert np.all(np.asarray(cs.status.reason)[ok] == REASON_NONE)
     # The start explores the actuators that move a point (all three here) plus the margin, then exploits.
     np.testing.assert_array_equal(np.asarray(cs.status.explore_steps)[ok], M + EXPLORE_MARGIN)
@@ -136,7 +138,7 @@ def test_a_finished_episode_is_frozen_and_sends_nothing():
 
 def test_out_of_budget_stops_with_reason_budget():
     _, cs, tr = _run(KMF, _targets(2), shift=2.0)  # 2 m beyond an arm of 0.9 m
-    np.testing.assert_array_equal(np.asarray(cs.status.steps), KMF.budget)
+    np.testing.assert_array_equal(np.asarray(cs.status.steps), EPISODE.budget)
     assert not np.asarray(cs.status.success).any() and np.all(np.asarray(cs.status.reason) == REASON_BUDGET)
     assert np.all(np.asarray(cs.status.phase) == DONE)
 
@@ -155,7 +157,7 @@ def test_a_missing_marker_is_a_hold_that_counts_against_the_budget():
 
 
 def test_probe_discovery_finds_the_assignment():
-    cfg = KMFConfig(budget=120, discovery="probe")
+    cfg = KMFConfig(discovery="probe")
     _, cs, tr = _run(cfg, _targets(4))
     np.testing.assert_array_equal(np.asarray(cs.S), np.broadcast_to(S_TRUE, (4, N, M)))
     np.testing.assert_array_equal(np.asarray(cs.status.discovery_steps), 2 * M)

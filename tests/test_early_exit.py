@@ -10,6 +10,7 @@ import pytest
 
 from kmfjax.control.baselines import BroydenConfig, DLSConfig
 from kmfjax.control.episode import REASONS
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.engine.loop import episode_loop
 from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
@@ -54,15 +55,17 @@ def arm():
 
 # Budgets a little below the steps each controller needs here, so that some episodes stop on success and
 # others at the budget (asserted below); each runs in the program of the bucket of 10.
-@pytest.mark.parametrize("config", [KMFConfig(budget=9), BroydenConfig(budget=7), DLSConfig(budget=5)],
+@pytest.mark.parametrize("config, budget", [(KMFConfig(), 9), (BroydenConfig(), 7), (DLSConfig(), 5)],
                          ids=["kmf", "broyden", "dls"])
-def test_episodes_that_end_the_loop_early_are_the_scans_episodes(arm, config):
+def test_episodes_that_end_the_loop_early_are_the_scans_episodes(arm, config, budget):
     """An episode finishes by its stop or by its budget (below its bucket's scan); both kinds are in the
     batch. ``engine.early_exit=False`` runs the whole scan."""
     plant, S, tasks = arm
     engine = EngineConfig(chunk_size=8)
-    loop = run_episodes(plant, tasks, config, jax.random.key(2), S=S, engine=engine)
-    scan = run_episodes(plant, tasks, config, jax.random.key(2), S=S, engine=EngineConfig(chunk_size=8, early_exit=False))
+    episode = EpisodeSettings(budget=budget)
+    loop = run_episodes(plant, tasks, config, jax.random.key(2), S=S, engine=engine, episode=episode)
+    scan = run_episodes(plant, tasks, config, jax.random.key(2), S=S, engine=EngineConfig(chunk_size=8, early_exit=False),
+                        episode=episode)
     reasons = {REASONS[r] for r in loop["reason"]}
     assert loop["success"].any() and not loop["success"].all(), (reasons, loop["steps"])
     for k in ("success", "steps", "explore_steps", "reason"):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from kmfjax.sim import robots
-from kmfjax.control.episode import DONE, REASONS
+from kmfjax.control.episode import DONE, REASONS, EpisodeSettings
 from kmfjax.control.kmf import EXPLORE_MARGIN, KMFConfig, exploration_steps
 from kmfjax.engine import program_store
 from kmfjax.engine.rollout import EngineConfig, compiled_chunk, oracle_assignment, program_config, run_episodes
@@ -21,6 +21,7 @@ from kmfjax.sim.targets import named_task, random_tasks, stack_tasks
 
 ARRANGEMENTS = {1: ["link9_end"], 2: ["link5_end", "link9_end"], 3: ["link3_end", "link6_end", "link9_end"]}
 CFG = KMFConfig()
+EPISODE = EpisodeSettings()
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,8 @@ def test_controller_never_sees_the_plant():
 
     from kmfjax.control import kmf as controller
 
-    assert list(inspect.signature(controller.step).parameters) == ["config", "state", "observation", "targets"]
+    # the episode's settings (sigma, budget, confirm) and the poses, never the plant
+    assert list(inspect.signature(controller.step).parameters) == ["config", "state", "observation", "targets", "episode"]
 
 
 @pytest.mark.slow  # the MJX form of test_controller's reach tests (the table2 run of test_experiment covers the engine)
@@ -55,7 +57,7 @@ def test_table2_two_dof_succeeds_fast():
     res = run_episodes(plant, tasks, CFG, jax.random.key(0), S=oracle_assignment(robot, plant), engine=EngineConfig(chunk_size=16))
     ok = res["success"] & (res["steps"] <= 60)
     assert ok.mean() >= 0.9, res["steps"]
-    assert np.all(res["final_dist"][res["success"]] < CFG.sigma)
+    assert np.all(res["final_dist"][res["success"]] < EPISODE.sigma)
     # Two enabled joints: n_explore=None explores 2 + EXPLORE_MARGIN steps, not the nine joints' 12.
     assert CFG.n_explore is None and np.all(res["explore_steps"] == 2 + EXPLORE_MARGIN), res["explore_steps"]
 
@@ -74,14 +76,14 @@ def test_three_point_random_targets_and_engine_properties(three):
     tasks = random_tasks(plant, jax.random.key(11), 32, -0.6, 0.6)
     key = jax.random.key(5)
     engine = EngineConfig(chunk_size=8, trace=True)
-    fn = compiled_chunk(program_config(CFG, engine), True)
+    fn = compiled_chunk(*program_config(CFG, EPISODE, engine), True)
     before = fn._cache_size()
     with program_store.using(None):  # the engine's own jitted program (the suite's store would serve it)
         res = run_episodes(plant, tasks, CFG, key, S=S, engine=engine)
     assert fn._cache_size() - before <= 1  # four chunks, one compilation
     assert res["success"].mean() >= 0.8, res["success"].mean()
-    assert np.all(res["steps"] <= CFG.budget)
-    assert np.all(res["final_dist"][res["success"]] < CFG.sigma)
+    assert np.all(res["steps"] <= EPISODE.budget)
+    assert np.all(res["final_dist"][res["success"]] < EPISODE.sigma)
     # A finished episode never changes afterwards.
     tr = res["trace"]
     for e in range(32):
@@ -111,9 +113,10 @@ def test_probe_discovery_finds_the_true_assignment():
     sites = sorted({s for a in ARRANGEMENTS.values() for s in a}, key=lambda s: int(s[4:-4]))
     robot = robots.make("continuum9", sites=sites)
     plant = make_plant(robot)
-    cfg = KMFConfig(discovery="probe", budget=1)
+    cfg = KMFConfig(discovery="probe")
     tasks = stack_tasks(named_task(plant, "table4_task1"), 2)
-    res = run_episodes(plant, tasks, cfg, jax.random.key(0), engine=EngineConfig(chunk_size=2))
+    res = run_episodes(plant, tasks, cfg, jax.random.key(0), engine=EngineConfig(chunk_size=2),
+                       episode=EpisodeSettings(budget=1))
     S_true = oracle_assignment(robot, plant)
     for S in res["S"]:
         np.testing.assert_array_equal(S, S_true)
@@ -130,14 +133,15 @@ def test_probe_discovery_finds_the_true_assignment():
 
 @pytest.mark.parametrize(
     "kwargs, key",
-    [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "sigma"), ({"budget": 0}, "budget"),
+    [({"k": 0}, "controller.k"), ({"sigma": 0.0}, "^sigma: "), ({"budget": 0}, "^budget: "),
      ({"k": 80, "capacity": 64}, "must not exceed controller.capacity"), ({"tau": -0.1}, "controller.tau"),
      ({"combine": "median"}, "controller.combine"), ({"discovery": "guess"}, "controller.discovery"),
      ({"interpolation": "linear"}, "controller.interpolation")],
 )
 def test_bad_controller_config(kwargs, key):
+    episode = set(kwargs) <= {"sigma", "budget", "confirm"}  # the episode's settings, not the controller's
     with pytest.raises(ValueError, match=key):
-        KMFConfig(**kwargs)
+        (EpisodeSettings if episode else KMFConfig)(**kwargs)
 
 
 def test_engine_input_errors(three):
@@ -158,7 +162,7 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
     from kmfjax.engine.rollout import stack_plants
     from kmfjax.sim.targets import joint_task
 
-    cfg = KMFConfig(budget=40)
+    cfg, episode = KMFConfig(), EpisodeSettings(budget=40)
     variants, tasks = [], []
     for scale in (1.0, 1.5, 1.0):
         spec = robots.builtin_spec("planar2")
@@ -170,7 +174,7 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
     S = oracle_assignment(robot, variants[0])
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tasks)
     stacked = stack_plants(variants)
-    both = run_episodes(stacked, batch, cfg, jax.random.key(1), S=S, plant_batched=True)
+    both = run_episodes(stacked, batch, cfg, jax.random.key(1), S=S, plant_batched=True, episode=episode)
     # The targets differ because the links differ, and each episode is judged on its own robot.
     assert not np.allclose(np.asarray(tasks[0].targets), np.asarray(tasks[1].targets))
     assert both["success"].all()
@@ -179,7 +183,7 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
     import dataclasses
 
     faulty = dataclasses.replace(stacked, enabled=stacked.enabled.at[2, 0].set(jnp.nan))
-    hit = run_episodes(faulty, batch, cfg, jax.random.key(1), S=S, plant_batched=True)
+    hit = run_episodes(faulty, batch, cfg, jax.random.key(1), S=S, plant_batched=True, episode=episode)
     assert not hit["success"][2] and REASONS[int(hit["reason"][2])] == "numerical"
     assert hit["steps"][2] <= 2  # frozen at the first non-finite observation
     for name in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q"):
@@ -187,7 +191,7 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
     row = episodes_frame(hit).iloc[2]
     assert row["failure_reason"] == "numerical" and not row["success"]
     alone = run_episodes(variants[1], jax.tree_util.tree_map(lambda x: x[1:2], batch), cfg, jax.random.key(1), S=S,
-                         first_index=1)
+                         first_index=1, episode=episode)
     for name in ("success", "steps", "explore_steps"):
         np.testing.assert_array_equal(alone[name], both[name][1:2])
     # Batched and unbatched plants compile to different float32 programs: the closed loop
@@ -195,28 +199,28 @@ def test_per_episode_robot_variants_and_a_numerical_fault():
     np.testing.assert_allclose(alone["final_dist"], both["final_dist"][1:2], atol=1e-3)
     with pytest.raises(ValueError, match="one variant per task"):
         run_episodes(stack_plants(variants), jax.tree_util.tree_map(lambda x: x[:1], batch), cfg, jax.random.key(1), S=S,
-                     plant_batched=True)
+                     plant_batched=True, episode=episode)
 
 
 def test_float64_engine_runs_in_float64_and_arrives():
     import dataclasses
 
-    cfg = dataclasses.replace(CFG, budget=60)
+    cfg, episode = CFG, EpisodeSettings(budget=60)
     with pytest.raises(ValueError, match="engine.dtype='float64' needs JAX's x64 mode"):
         robot = robots.make("continuum9", sites=ARRANGEMENTS[3])
         plant = make_plant(robot)
         run_episodes(plant, stack_tasks(named_task(plant, "table4_task1"), 2), cfg, jax.random.key(0),
-                     S=oracle_assignment(robot, plant), engine=EngineConfig(chunk_size=2, dtype="float64"))
+                     S=oracle_assignment(robot, plant), engine=EngineConfig(chunk_size=2, dtype="float64"), episode=episode)
     # (float32 at these settings is every other engine test; only float64 is compiled here.)
     with jax.enable_x64(True):
         plant = make_plant(robot)
         tasks = random_tasks(plant, jax.random.key(3), 4, -0.3, 0.3)
         out = run_episodes(plant, tasks, cfg, jax.random.key(1), S=oracle_assignment(robot, plant),
-                           engine=EngineConfig(chunk_size=4, dtype="float64"))
+                           engine=EngineConfig(chunk_size=4, dtype="float64"), episode=episode)
     assert out["final_dist"].dtype == np.float64 and out["final_q"].dtype == np.float64
     # Near targets (+-0.3 rad): the controller arrives.
     assert out["success"].sum() >= 3, out["steps"]
-    assert np.all(out["final_dist"][out["success"]] < cfg.sigma)
+    assert np.all(out["final_dist"][out["success"]] < episode.sigma)
 
 
 @pytest.mark.parametrize("setting, traced", [("highest", "highest"), ("default", None)])

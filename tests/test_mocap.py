@@ -357,11 +357,12 @@ def test_without_motioncapture_the_module_imports_and_opening_fails_with_one_lin
 
 # -- into the controller ------------------------------------------------------------------------
 def test_tracker_rows_drive_the_online_controller(fake):
+    from kmfjax.control.episode import EpisodeSettings
     from kmfjax.control.kmf import KMFConfig
     from kmfjax.online import OnlineController
 
     n, m = 2, 3
-    ctrl = OnlineController(KMFConfig(budget=20), n, m, S=np.ones((n, m)))
+    ctrl = OnlineController(KMFConfig(), n, m, S=np.ones((n, m)), episode=EpisodeSettings(budget=20))
     frame = {"link": A, "tool": B}
     targets = np.array([[0.4, 0.2, 0.3, *A[1]], [-0.4, 0.8, 0.6, *B[1]]])  # 0.3 m away: far beyond sigma
     s = fake(frame)

@@ -14,16 +14,19 @@ from kmfjax import online
 from kmfjax.sim import robots
 from kmfjax.control.baselines import DLSConfig
 from kmfjax.control.episode import EXPLOIT
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
 from kmfjax.sim.plant import make_plant, poses_at
 from kmfjax.reference.dq import translation
 from kmfjax.sim.targets import random_tasks
 
-CFG = KMFConfig(budget=25)
+CFG = KMFConfig()
+EP = EpisodeSettings(budget=25)
 #: The float64 replay's settings: other than CFG's, so that its programs are its own (the format test
 #: counts CFG's compilations).
-CFG64 = KMFConfig(budget=30)
+CFG64 = KMFConfig()
+EP64 = EpisodeSettings(budget=30)
 
 
 @pytest.fixture(scope="module")
@@ -71,12 +74,13 @@ def test_the_online_controller_gives_the_engines_commands():
         S = oracle_assignment(robot, plant)
         tasks = random_tasks(plant, jax.random.key(3), 8, -0.6, 0.6)
         key = jax.random.key(0)
-        res = run_episodes(plant, tasks, CFG64, key, S=S, engine=EngineConfig(chunk_size=8, trace=True, dtype="float64"))
+        res = run_episodes(plant, tasks, CFG64, key, S=S, engine=EngineConfig(chunk_size=8, trace=True, dtype="float64"),
+                           episode=EP64)
         tr = res["trace"]
         exact = inexact = 0
         for e in range(8):
             ctrl = online.OnlineController(CFG64, plant.n_points, plant.n_joints, S=np.asarray(S),
-                                     key=jax.random.fold_in(key, e), dtype=jnp.float64)
+                                     key=jax.random.fold_in(key, e), dtype=jnp.float64, episode=EP64)
             targets = np.asarray(tasks.targets[e])
             regressed = False
             for i in range(int(res["steps"][e]) + 1):
@@ -103,7 +107,7 @@ def test_every_pose_format_gives_the_same_command(planar):
     poses, targets = _as_formats(start), _as_formats(np.asarray(tasks.targets[0]))
     out, ctrls = {}, []
     for name in poses:
-        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=7)
+        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), key=7, episode=EP)
         out[name] = [_step(ctrl, poses, targets, name) for _ in range(3)]
         ctrls.append(ctrl)
     # One compiled step for every instance with these settings.
@@ -118,7 +122,7 @@ def test_a_lost_marker_is_a_row_of_nan_in_every_format(planar):
     start = _as_formats(np.asarray(poses_at(plant, jnp.zeros(2))))
     targets = _as_formats(np.asarray(poses_at(plant, jnp.array([0.3, -0.2]))))
     for name in start:
-        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S))
+        ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=np.asarray(S), episode=EP)
         lost = {k: (np.full_like(v, np.nan), o) for k, (v, o) in start.items()}
         b = _step(ctrl, lost, targets, name)
         assert np.all(np.isfinite(b)) and ctrl.steps == 1 and not ctrl.done
@@ -143,15 +147,15 @@ def test_bad_poses_fail_with_a_message_naming_the_row(fmt, poses, order, message
 def test_bad_arguments(planar):
     plant, S = planar
     with pytest.raises(ValueError, match="needs S"):
-        online.OnlineController(CFG, 1, 2)
+        online.OnlineController(CFG, 1, 2, episode=EP)
     with pytest.raises(ValueError, match=r"S must have shape \(1, 2\)"):
-        online.OnlineController(CFG, 1, 2, S=np.ones((2, 2)))
+        online.OnlineController(CFG, 1, 2, S=np.ones((2, 2)), episode=EP)
     with pytest.raises(ValueError, match="needs the robot's model"):
         online.OnlineController(DLSConfig(), 1, 2)
-    ctrl = online.OnlineController(CFG, 1, 2, S=np.asarray(S))
+    ctrl = online.OnlineController(CFG, 1, 2, S=np.asarray(S), episode=EP)
     with pytest.raises(ValueError, match="targets must be finite"):
         ctrl.step(np.asarray(poses_at(plant, jnp.zeros(2))), np.full((1, 8), np.nan))
-    probe = online.OnlineController(KMFConfig(discovery="probe", budget=10), 1, 2)  # no S needed
+    probe = online.OnlineController(KMFConfig(discovery="probe"), 1, 2, episode=EpisodeSettings(budget=10))  # no S needed
     assert probe.phase == "discovery"
 
 
@@ -159,12 +163,12 @@ def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, 
     plant, S = planar
     targets = np.asarray(poses_at(plant, jnp.array([0.4, -0.3])))
     pose = jax.jit(poses_at)
-    a = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=5)
+    a = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=5, episode=EP)
     q = np.zeros(2)
     for _ in range(8):
         q = q + a.step(np.asarray(pose(plant, jnp.asarray(q, jnp.float32))), targets)
     path = a.save(tmp_path / "arm.npz")
-    b = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=99)
+    b = online.OnlineController(CFG, 1, 2, S=np.asarray(S), key=99, episode=EP)
     b.load(path)
     assert b.steps == 8 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum()) > 0
     obs = np.asarray(pose(plant, jnp.asarray(q, jnp.float32)))
@@ -173,9 +177,11 @@ def test_saved_state_resumes_bit_for_bit_and_refuses_another_controller(planar, 
     b.reset(keep_memory=True)
     assert b.steps == 0 and int(b.state.memory.valid.sum()) == int(a.state.memory.valid.sum())
     with pytest.raises(ValueError, match="saved by a controller with config="):
-        online.OnlineController(KMFConfig(budget=30), 1, 2, S=np.asarray(S)).load(path)
+        online.OnlineController(KMFConfig(k=15), 1, 2, S=np.asarray(S), episode=EP).load(path)
+    with pytest.raises(ValueError, match="saved by a controller with episode="):
+        online.OnlineController(CFG, 1, 2, S=np.asarray(S), episode=EpisodeSettings(budget=30)).load(path)
     with pytest.raises(ValueError, match="n_actuators"):
-        online.OnlineController(CFG, 1, 3, S=np.ones((1, 3))).load(path)
+        online.OnlineController(CFG, 1, 3, S=np.ones((1, 3)), episode=EP).load(path)
 
 
 @pytest.mark.parametrize("setting, traced", [("highest", "highest"), ("default", None)])
@@ -195,15 +201,15 @@ def test_the_online_controller_traces_at_its_matmul_precision(planar, monkeypatc
 
     monkeypatch.setattr(online, "episode_step", spy)
     # A configuration of its own: its step program is traced here, not taken from another test's.
-    ctrl = online.OnlineController(KMFConfig(budget=24), plant.n_points, plant.n_joints, S=S,
-                                   matmul_precision=setting)
+    ctrl = online.OnlineController(CFG, plant.n_points, plant.n_joints, S=S, matmul_precision=setting,
+                                   episode=EpisodeSettings(budget=24))
     poses = np.tile(np.eye(1, 8), (plant.n_points, 1))
     with pytest.raises(Traced):
         ctrl.step(poses, poses)
     assert seen == [traced]
     assert jax.config.jax_default_matmul_precision is None
     with pytest.raises(ValueError, match="matmul_precision must be 'highest' or 'default', got 'tf32'"):
-        online.OnlineController(CFG, plant.n_points, plant.n_joints, S=S, matmul_precision="tf32")
+        online.OnlineController(CFG, plant.n_points, plant.n_joints, S=S, matmul_precision="tf32", episode=EP)
 
 
 def test_the_latency_benchmark_measures_full_work_steps():

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.dq import qmul
 from kmfjax.engine import op_count
@@ -45,12 +46,13 @@ def _episode_jaxpr(mode: str, jaxpr: bool = False, trace: bool = False):
     robot = robots.make("planar2")
     plant = make_plant(robot, PlantConfig(mode=mode))
     tasks = random_tasks(plant, jax.random.key(0), 2, -0.5, 0.5)
-    cfg = KMFConfig(budget=10)
+    cfg, episode = KMFConfig(), EpisodeSettings(budget=10)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(np.arange(2))
     extra = {"numbers": {k: np.asarray(v, np.float32) for k, v in numbers(cfg).items()},
+             "episode": {k: np.asarray(v, np.float32) for k, v in numbers(episode).items()},
              "noise": np.zeros(2, np.float32), "dropout": np.zeros(2, np.float32), "lookahead": np.int32(1),
              "budget": None}
-    fn = compiled_chunk(structure(cfg), trace)
+    fn = compiled_chunk(structure(cfg), structure(episode), trace)
     S = np.asarray(oracle_assignment(robot, plant), np.float32)
     program = jax.make_jaxpr(fn)(plant, tasks, keys, S, None, extra)
     return program if jaxpr else op_count.count(program, depth=4)[0]

@@ -198,6 +198,7 @@ def test_a_second_process_loads_the_program(tmp_path):
 def test_episodes_through_a_stored_program_are_the_same_bits(store):
     """The engine's episode program: jitted, exported and stored, then loaded, all the same bits."""
     from kmfjax.sim import robots
+    from kmfjax.control.episode import EpisodeSettings
     from kmfjax.control.kmf import KMFConfig
     from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
     from kmfjax.sim.plant import make_plant
@@ -208,10 +209,10 @@ def test_episodes_through_a_stored_program_are_the_same_bits(store):
     with program_store.using(None):
         tasks = random_tasks(plant, jax.random.key(3), 4, -0.6, 0.6)
     S = oracle_assignment(robot, plant)
-    cfg, engine = KMFConfig(budget=25), EngineConfig(chunk_size=4)  # test_traced's program (one XLA cache entry)
+    cfg, engine = KMFConfig(), EngineConfig(chunk_size=4)  # test_traced's program (one XLA cache entry)
 
     def run():
-        return run_episodes(plant, tasks, cfg, jax.random.key(0), S=S, engine=engine)
+        return run_episodes(plant, tasks, cfg, jax.random.key(0), S=S, engine=engine, episode=EpisodeSettings(budget=25))
 
     with program_store.using(None):
         plain = run()

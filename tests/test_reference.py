@@ -78,8 +78,8 @@ def test_reference_plant_matches_the_mjx_plant(workload):
 @pytest.mark.slow  # a heavy accuracy test: 75 s of sequential NumPy/SciPy/MuJoCo episodes
 def test_reference_reproduces_the_engine_success_rate(workload):
     cfg, p, c, key = workload
-    ref = reference.run_episodes(c.robot, c.tasks, c.S, p.controller, seed=int(cfg.seed))
-    eng = run_episodes(c.plant, c.tasks, p.controller, key, S=c.S, engine=p.engine)
+    ref = reference.run_episodes(c.robot, c.tasks, c.S, p.controller, seed=int(cfg.seed), episode=p.episode)
+    eng = run_episodes(c.plant, c.tasks, p.controller, key, S=c.S, engine=p.engine, episode=p.episode)
     n = len(ref["success"])
     a, b = int(ref["success"].sum()), int(np.sum(eng["success"]))
     assert 0 < b < n, "the budget should make some episodes fail, or the comparison proves little"
@@ -99,7 +99,7 @@ def test_reference_rejects_what_it_does_not_implement(workload):
     cfg, p, c, _ = workload
     with pytest.raises(ValueError, match="combine='fused' with discovery='oracle'"):
         reference.run_episode(reference.KinematicArm(c.robot), c.tasks.start_q[0], c.tasks.targets[0], c.S,
-                              dataclasses.replace(p.controller, combine="mean"), np.random.default_rng(0))
+                              dataclasses.replace(p.controller, combine="mean"), np.random.default_rng(0), p.episode)
     with pytest.raises(ValueError, match="the paper's controller"):
         reference.run_episode(reference.KinematicArm(c.robot), c.tasks.start_q[0], c.tasks.targets[0], c.S,
-                              dataclasses.replace(p.controller, weights="least_norm"), np.random.default_rng(0))
+                              dataclasses.replace(p.controller, weights="least_norm"), np.random.default_rng(0), p.episode)

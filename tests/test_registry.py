@@ -17,14 +17,11 @@ import pytest
 from kmfjax.control import registry
 from kmfjax.control.bookkeeping import Status, init_status
 from kmfjax.dq import dq_dist
-from kmfjax.control.episode import DONE, EXPLOIT, REASON_BUDGET, REASON_NONE
+from kmfjax.control.episode import DONE, EXPLOIT, REASON_BUDGET, REASON_NONE, EpisodeSettings
 
 
 @dataclasses.dataclass(frozen=True)
 class RampConfig:
-    sigma: float = 0.03
-    budget: int = 150
-    confirm: int = 3
     gain: float = 0.02
 
 
@@ -35,9 +32,9 @@ class RampState:
     S: jax.Array
 
 
-def make_ramp(config: RampConfig) -> registry.Controller:
+def make_ramp(config: RampConfig, episode) -> registry.Controller:
     """The controller's algorithm alone: no word of finished episodes nor of its budget (the episode's
-    bookkeeping stops it, ``kmfjax.control.bookkeeping.episode_step``)."""
+    bookkeeping stops it, ``kmfjax.control.bookkeeping.episode_step``); ``episode.sigma`` is the episode's."""
 
     def init(key, n, m, S, tracker_noise, settles):
         return RampState(status=init_status(EXPLOIT), S=S)
@@ -45,7 +42,7 @@ def make_ramp(config: RampConfig) -> registry.Controller:
     def step(state, observation, targets, aux):
         assert aux is None  # a model-free controller is given poses only
         dist = dq_dist(observation, targets)
-        reached = jnp.all(dist < config.sigma)
+        reached = jnp.all(dist < episode.sigma)
         b = jnp.where(reached, 0.0, config.gain) * jnp.ones(state.S.shape[1], state.S.dtype)
         status = dataclasses.replace(state.status, phase=jnp.where(reached, DONE, EXPLOIT).astype(jnp.int32),
                                      success=reached, steps=state.status.steps + (~reached).astype(jnp.int32),
@@ -74,7 +71,7 @@ def test_engine_runs_a_controller_of_ones_own(planar):
 
     robot, plant = planar
     task = stack_tasks(joint_task(plant, [0.2, 0.2]), 2)
-    res = run_episodes(plant, task, RampConfig(gain=0.02, budget=40), jax.random.key(0))
+    res = run_episodes(plant, task, RampConfig(gain=0.02), jax.random.key(0), episode=EpisodeSettings(budget=40))
     assert res["success"].all(), res
     # 0.2 rad in steps of 0.02: the point is within sigma a few steps before the end of the ramp.
     assert np.all((res["steps"] >= 5) & (res["steps"] <= 10)), res["steps"]
@@ -89,7 +86,7 @@ def test_engine_stops_a_controller_at_its_budget(planar):
 
     robot, plant = planar
     task = stack_tasks(joint_task(plant, [0.2, 0.2]), 2)
-    res = run_episodes(plant, task, RampConfig(gain=-0.02, budget=6), jax.random.key(0))
+    res = run_episodes(plant, task, RampConfig(gain=-0.02), jax.random.key(0), episode=EpisodeSettings(budget=6))
     assert not res["success"].any()
     np.testing.assert_array_equal(res["steps"], [6, 6])
     assert set(res["reason"]) == {REASON_BUDGET}
@@ -97,13 +94,10 @@ def test_engine_stops_a_controller_at_its_budget(planar):
 
 @dataclasses.dataclass(frozen=True)
 class StubbornConfig:
-    sigma: float = 0.03
-    budget: int = 20
-    confirm: int = 3
     after: int = 3
 
 
-def make_stubborn(config: StubbornConfig) -> registry.Controller:
+def make_stubborn(config: StubbornConfig, episode) -> registry.Controller:
     """Says DONE after ``after`` commands, yet would go on commanding and counting for ever."""
 
     def init(key, n, m, S, tracker_noise, settles):
@@ -130,7 +124,8 @@ def test_a_controller_that_forgets_it_stopped_is_stopped_by_the_engine(planar):
 
     robot, plant = planar
     task = stack_tasks(joint_task(plant, [0.5, 0.5]), 2)
-    res = run_episodes(plant, task, StubbornConfig(after=3), jax.random.key(0), engine=EngineConfig(trace=True))
+    res = run_episodes(plant, task, StubbornConfig(after=3), jax.random.key(0), engine=EngineConfig(trace=True),
+                       episode=EpisodeSettings(budget=20))
     np.testing.assert_array_equal(res["steps"], [3, 3])
     # two commands of 0.01 rad; the step that says DONE and every later one send nothing
     np.testing.assert_allclose(res["final_q"], 0.02, atol=1e-6)
@@ -149,19 +144,18 @@ def test_registry_lists_and_refuses():
 
     @dataclasses.dataclass
     class Loose:
-        sigma: float = 0.03
-        budget: int = 150
-        confirm: int = 3
+        gain: float = 0.5
 
     with pytest.raises(TypeError, match="frozen dataclass"):
         registry.register("loose", Loose, make_ramp)
 
     @dataclasses.dataclass(frozen=True)
-    class NoBudget:
+    class OwnBudget:  # the episode's settings are never a controller's
+        budget: int = 150
         sigma: float = 0.03
 
-    with pytest.raises(TypeError, match=r"shared fields \['budget', 'confirm'\]"):
-        registry.register("nobudget", NoBudget, make_ramp)
+    with pytest.raises(TypeError, match=r"has the episode's settings \['sigma', 'budget'\]: they are the episode's"):
+        registry.register("ownbudget", OwnBudget, make_ramp)
 
     @dataclasses.dataclass(frozen=True)
     class Other(RampConfig):
@@ -189,19 +183,17 @@ def test_static_properties_are_the_specs_read_without_building():
 
     @dataclasses.dataclass(frozen=True)
     class Unbuildable:
-        sigma: float = 0.03
-        budget: int = 7
-        confirm: int = 3
+        reach: int = 7
 
-    def make(config):
+    def make(config, episode):
         raise AssertionError("the static properties must not build the controller")
 
     from kmfjax.engine.config import n_iterations
 
-    registry.register("unbuildable", Unbuildable, make, needs_model=True, extra_steps=lambda c, m: m + c.budget)
+    registry.register("unbuildable", Unbuildable, make, needs_model=True, extra_steps=lambda c, m: m + c.reach)
     try:
         assert registry.needs_model(Unbuildable()) and registry.needs_S(Unbuildable())
-        assert n_iterations(Unbuildable(), 3) == 7 + (3 + 7) + 1
+        assert n_iterations(Unbuildable(), EpisodeSettings(budget=5), 3) == 5 + (3 + 7) + 1
     finally:  # the other tests list the registered controllers
         registry._REGISTRY.pop("unbuildable")
 

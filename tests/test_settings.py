@@ -22,8 +22,8 @@ from kmfjax.app.config import schema
 from kmfjax.app.cli import compose
 from kmfjax.app.config.schema import ConfigError, RunSettings, ScenarioSettings, TaskSettings
 from kmfjax.control import registry
-from kmfjax.control.baselines import BroydenConfig, DLSConfig
-from kmfjax.control.episode import SHARED_DEFAULTS, SharedSettings, check_choices, literal_choices
+from kmfjax.control.baselines import BroydenConfig
+from kmfjax.control.episode import EpisodeSettings, check_choices, literal_choices
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.control.regression import RegressionConfig
 from kmfjax.engine.rollout import EngineConfig, compiled_chunk
@@ -62,10 +62,10 @@ PAIRS = {
                {"chunk_size": None, "compilation_cache": "~/.cache/kmfjax/xla", "programs": True}),
     "task": (schema.TaskSchema, [TaskSettings], (), {}),
     "scenario": (schema.ScenarioSchema, [ScenarioSettings], (), {}),
-    "run": (schema.RunSchema, [RunSettings, SharedSettings], (),
+    "run": (schema.RunSchema, [RunSettings, EpisodeSettings], (),
             {"controller": None, **{g: GROUP for g in ("robot", "plant", "regression", "task", "engine", "scenario")}}),
     **{f"controller={name}": (schema.controller_schema(registry.get(name)), [registry.get(name).config],
-                              (*registry.SHARED, *registry.get(name).groups),
+                              registry.get(name).groups,
                               {"name": MISSING, "label": None, "module": None}) for name in registry.names()},
 }
 
@@ -101,26 +101,27 @@ def test_the_composed_defaults_are_the_dataclasses():
     assert p.task == TaskSettings()
     assert p.plant == PlantConfig()
     assert dataclasses.replace(p.engine, chunk_size=EngineConfig().chunk_size) == EngineConfig()
-    assert p.controller == KMFConfig()
+    assert p.controller == KMFConfig() and p.episode == EpisodeSettings()
 
 
-def test_the_shared_trio_is_defined_once():
-    """``SharedSettings`` holds the names, types and defaults; the registry, every built-in controller's config and
-    the run schema take theirs from it."""
-    assert registry.SHARED == ("sigma", "budget", "confirm") == tuple(f.name for f in dataclasses.fields(SharedSettings))
-    shared_hints = typing.get_type_hints(SharedSettings)
-    for cls in (KMFConfig, BroydenConfig, DLSConfig, schema.RunSchema):
-        hints, defaults = typing.get_type_hints(cls), _defaults(cls)
-        for name in registry.SHARED:
-            assert hints[name] is shared_hints[name] and defaults[name] == getattr(SHARED_DEFAULTS, name), (cls, name)
-    for name in registry.names():  # the controllers' schemas leave them to the top level
+def test_the_episode_settings_are_the_episodes_alone():
+    """``EpisodeSettings`` holds their names, types and defaults; the run schema takes its top-level keys from it;
+    no controller's config has them (they are given to the controller, ``make(config, episode)``)."""
+    assert registry.SHARED == ("sigma", "budget", "confirm") == tuple(f.name for f in dataclasses.fields(EpisodeSettings))
+    hints, defaults = typing.get_type_hints(schema.RunSchema), _defaults(schema.RunSchema)
+    for name, tp in typing.get_type_hints(EpisodeSettings).items():
+        assert hints[name] is tp and defaults[name] == getattr(EpisodeSettings(), name), name
+    for name in registry.names():
+        assert not set(registry.SHARED) & {f.name for f in dataclasses.fields(registry.get(name).config)}, name
         assert not set(registry.SHARED) & {f.name for f in dataclasses.fields(schema.controller_schema(registry.get(name)))}
     with pytest.raises(ValueError, match=r"^confirm: .* must be >= 1, got 0"):
-        SharedSettings(confirm=0)
+        EpisodeSettings(confirm=0)
     with pytest.raises(ValueError, match=r"^sigma: "):
-        KMFConfig(sigma=0)
-    with pytest.raises(ValueError, match=r"^confirm: "):
-        BroydenConfig(confirm=0)
+        EpisodeSettings(sigma=0)
+    with pytest.raises(TypeError, match="sigma"):
+        KMFConfig(sigma=0.03)
+    p = experiment.plan(compose(["controller=broyden", "sigma=0.02", "budget=40", "confirm=2"]))
+    assert p.episode == EpisodeSettings(sigma=0.02, budget=40, confirm=2) and p.controller == BroydenConfig()
 
 
 @dataclasses.dataclass(frozen=True)

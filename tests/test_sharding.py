@@ -36,12 +36,12 @@ SCRIPT = textwrap.dedent(
     out = {}
     for name, devices, chunk in (("one", 1, 10), ("two", 2, 4), ("one_by_1", 1, 1)):
         engine = dataclasses.replace(p.engine, devices=devices, chunk_size=chunk)
-        res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine)
+        res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=engine, episode=p.episode)
         out[name] = {k: np.asarray(res[k]).tolist() for k in ("success", "steps", "explore_steps", "reason", "final_dist", "final_q")}
     # A run of 4 episodes (its own tasks, built for episodes 0..3 alone), chunks of 2 as above.
     c4 = cell_inputs(p, p.cells[0], key, count=4)
     res = run_episodes(c4.plant, c4.tasks, p.controller, jax.random.fold_in(key, 1), S=c4.S,
-                       engine=dataclasses.replace(p.engine, chunk_size=2))
+                       engine=dataclasses.replace(p.engine, chunk_size=2), episode=p.episode)
     out["first4"] = {k: np.asarray(res[k]).tolist() for k in out["one"]}
     out["same_tasks"] = bool(np.array_equal(np.asarray(c4.tasks.targets), np.asarray(c.tasks.targets)[:4]))
     print('RESULT ' + json.dumps(out))

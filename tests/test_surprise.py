@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from kmfjax.control import kmf as ctl
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.dq import dq_from_pose
 from kmfjax.sim.tracker import noisy
 
@@ -34,12 +35,13 @@ def _poses(P, q):
 
 @functools.lru_cache(maxsize=None)
 def _episode(rule: str):
-    cfg = ctl.KMFConfig(k=8, capacity=32, budget=T, sigma=1e-9, surprise=rule, n_reexplore=3)
+    cfg = ctl.KMFConfig(k=8, capacity=32, surprise=rule, n_reexplore=3)
+    episode = EpisodeSettings(budget=T, sigma=1e-9)
 
     @jax.jit
     def run(key, change, drop=jnp.zeros((T, 2), bool), fill=jnp.nan):
         """``drop (T, 2)``: the tracker reports that point as ``fill`` on that frame."""
-        cs = ctl.init(cfg, jax.random.fold_in(key, 0), 2, M, S, tracker_noise=NOISE)
+        cs = ctl.init(cfg, jax.random.fold_in(key, 0), 2, M, S, tracker_noise=NOISE, episode=episode)
         targets = _poses(P, jnp.asarray([2.0, -1.5, 1.0]))  # far: the controller keeps moving
 
         def body(carry, x):
@@ -48,7 +50,7 @@ def _episode(rule: str):
             plant = jnp.where(change & (i >= CHANGE), jnp.asarray(P_AFTER), jnp.asarray(P))
             obs = noisy(_poses(plant, q), jax.random.fold_in(key, i + 1), NOISE)
             obs = jnp.where(lost[:, None], fill, obs)
-            cs, b, info = ctl.step(cfg, cs, obs, targets)
+            cs, b, info = ctl.step(cfg, cs, obs, targets, episode=episode)
             judged = info["threshold"][0] > 0
             fired = judged & jnp.any(info["surprise"] > info["threshold"])
             return (q + b, cs), (judged, fired, b, info["phase"], jnp.sum(cs.memory.valid), cs.status.steps, cs.status.reason)

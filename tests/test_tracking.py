@@ -17,6 +17,7 @@ from kmfjax.analysis.tracking import summarise, tracking_metrics
 from kmfjax.app.config.plan import plan
 from kmfjax.app.config.schema import ConfigError
 from kmfjax.control.baselines import BroydenConfig
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.control.kmf import KMFConfig
 from kmfjax.dq import dq_dist, dq_from_pose, euler_zyx_to_quat
 from kmfjax.engine.rollout import EngineConfig, oracle_assignment, run_episodes
@@ -123,30 +124,32 @@ def arm3():
 
 #: KMF with its tracking settings set to its reaching ones (``track_dither = dither``, ``track_reexplore =
 #: n_reexplore``): what is left to differ is the tracking episode itself.
-SAME_AS_REACHING = KMFConfig(budget=40, track_dither=KMFConfig().dither, track_reexplore=KMFConfig().n_reexplore)
+SAME_AS_REACHING = KMFConfig(track_dither=KMFConfig().dither, track_reexplore=KMFConfig().n_reexplore)
+EPISODE = EpisodeSettings(budget=40)
 
 
-@pytest.mark.parametrize("config", [SAME_AS_REACHING, BroydenConfig(budget=40)], ids=["kmf", "broyden"])
+@pytest.mark.parametrize("config", [SAME_AS_REACHING, BroydenConfig()], ids=["kmf", "broyden"])
 def test_a_path_that_does_not_move_is_reaching_that_target(arm3, config):
     """Until the reaching episode stops on success, the tracking episode on a still path sends the same
     commands, bit for bit (KMF's trust region, judged on the targets it aimed at, is judged on the same
     targets); after it, the tracking episode goes on (no stop on success) and stays there."""
     plant, S, tasks = arm3
-    still = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, config.budget + 1, 1, 8))
+    budget = EPISODE.budget
+    still = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, budget + 1, 1, 8))
     engine = EngineConfig(chunk_size=4, trace=True)
-    reach = run_episodes(plant, tasks, config, jax.random.key(1), S=S, engine=engine)
+    reach = run_episodes(plant, tasks, config, jax.random.key(1), S=S, engine=engine, episode=EPISODE)
     track = run_episodes(plant, dataclasses.replace(tasks, path=still), config, jax.random.key(1), S=S,
-                         engine=dataclasses.replace(engine, lookahead=0))
+                         engine=dataclasses.replace(engine, lookahead=0), episode=EPISODE)
     assert reach["success"].all(), reach["steps"]
     for e in range(4):
         stop = int(np.argmax(reach["trace"]["phase"][e] == kmfjax.control.DONE))
         assert stop > 0
         # A GPU: within 1e-4 of a command of 0.05 (an H100 gave 2.4e-5 by step 13).
         assert_same_bits(reach["trace"]["b"][e, :stop], track["trace"]["b"][e, :stop], gpu_atol=1e-4)
-        assert np.all(track["trace"]["phase"][e, :config.budget] != kmfjax.control.DONE)  # no stop on success
-    assert track["success"].all() and np.all(track["steps"] == config.budget)
-    assert track["track"]["pos"].shape == (4, config.budget + 1, 1)
-    assert np.all(track["track"]["dist"][:, -1] < config.sigma)
+        assert np.all(track["trace"]["phase"][e, :budget] != kmfjax.control.DONE)  # no stop on success
+    assert track["success"].all() and np.all(track["steps"] == budget)
+    assert track["track"]["pos"].shape == (4, budget + 1, 1)
+    assert np.all(track["track"]["dist"][:, -1] < EPISODE.sigma)
     assert np.all(np.isin(track["reason"], [0]))
 
 
@@ -154,7 +157,7 @@ def test_a_tracking_path_of_the_wrong_size_is_refused(arm3):
     plant, S, tasks = arm3
     short = np.broadcast_to(np.asarray(tasks.targets)[:, None], (4, 10, 1, 8))
     with pytest.raises(ValueError, match=r"tasks\.path has 10 steps; a tracking episode of budget 40 needs 41"):
-        run_episodes(plant, dataclasses.replace(tasks, path=short), KMFConfig(budget=40), jax.random.key(1), S=S)
+        run_episodes(plant, dataclasses.replace(tasks, path=short), KMFConfig(), jax.random.key(1), S=S, episode=EPISODE)
     with pytest.raises(ValueError, match=r"engine\.lookahead must be >= 0"):
         EngineConfig(lookahead=-1)
 
@@ -201,7 +204,7 @@ def test_the_default_suites_tracking_run_follows_the_circle(tracking_run, tmp_pa
 @pytest.mark.parametrize("name, points, shape", [("tracking", 1, "circle"), ("tracking_points", 3, "waypoints")])
 def test_the_tracking_experiments_plan_their_paths(name, points, shape):
     p = plan(kmfjax.compose([f"experiment={name}"]))
-    assert p.task.kind == "trajectory" and p.task.shape == shape and p.episodes == 1000 and p.controller.budget == 250
+    assert p.task.kind == "trajectory" and p.task.shape == shape and p.episodes == 1000 and p.episode.budget == 250
     assert [len(c.sites) for c in p.cells] == [points] and p.cells[0].task == f"path_{shape}"
 
 

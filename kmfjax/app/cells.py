@@ -70,7 +70,7 @@ def cell_tasks(p: Plan, cell: Cell, robot: Robot, final_plant: Plant, key, start
     if p.task.kind == "trajectory":
         t = p.task
         tasks, reach = trajectory_tasks(final_plant, jax.random.fold_in(key, 0), count, shape=t.shape,
-                                 frames=int(p.controller.budget) + 1, speed=[t.speed_mm * 1e-3, np.radians(t.speed_deg)],
+                                 frames=int(p.episode.budget) + 1, speed=[t.speed_mm * 1e-3, np.radians(t.speed_deg)],
                                  size=[v * 1e-3 for v in t.size_mm], plane=t.plane, turn=float(np.radians(t.turn_deg)),
                                  q_low=lo, q_high=hi, start_q=home, min_dist=t.min_dist, candidates=t.candidates,
                                  waypoints=t.waypoints, waypoint_range=t.waypoint_range,
@@ -113,7 +113,7 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
     robot, keep = c.robot, chunk.stop - chunk.start
     t0 = time.perf_counter()
     res = run_episodes(c.plant, c.tasks, p.controller, jax.random.fold_in(key, 1), S=c.S, engine=p.engine,
-                       first_index=chunk.start, model=c.model, plant_after=c.plant_after)
+                       first_index=chunk.start, model=c.model, plant_after=c.plant_after, episode=p.episode)
     wall = time.perf_counter() - t0
     res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:keep], res)
     res.pop("wall_s", None)  # the engine's share per episode; a row holds the chunk's own time instead
@@ -121,7 +121,7 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
             "noise_pos": float(p.engine.noise_pos), "noise_rot": float(p.engine.noise_rot),
             "dropout_rate": float(p.engine.dropout_rate), "seed": p.seed, "cell": cell.index,
             "arrangement": cell.arrangement, "points": ",".join(cell.sites), "n_points": len(cell.sites),
-            "dof": cell.dof, "task": cell.task, "sigma": float(p.controller.sigma), "budget": int(p.controller.budget)}
+            "dof": cell.dof, "task": cell.task, "sigma": float(p.episode.sigma), "budget": int(p.episode.budget)}
     ep = episodes_frame(res, meta, first_index=chunk.start)
     ep["target_id"] = c.target_id[:keep]
     for k, v in c.columns.items():
@@ -129,7 +129,7 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
     # One vmapped call runs the whole chunk, so an episode has no time of its own: every row holds its chunk's.
     ep["chunk_wall_s"] = wall
     if "track" in res:  # a tracking run: lock-on, RMSEs, and the tip's error at every frame
-        for k, v in tracking_columns(res["track"], p.controller.sigma, p.task.lock_mm, p.task.lock_deg).items():
+        for k, v in tracking_columns(res["track"], p.episode.sigma, p.task.lock_mm, p.task.lock_deg).items():
             ep[k] = v
     tq = np.asarray(c.tasks.target_q)[:keep]
     for j in range(tq.shape[1]):

@@ -9,7 +9,7 @@ Registered by name in ``registry``. Imports only ``kmfjax.dq`` (and JAX).
 """
 
 from kmfjax.control.bookkeeping import Status, episode_step, init_status  # noqa: F401
-from kmfjax.control.episode import DONE, PHASES, REASONS  # noqa: F401
+from kmfjax.control.episode import DONE, PHASES, REASONS, EpisodeSettings  # noqa: F401
 from kmfjax.control.interface import Init, Step  # noqa: F401
 from kmfjax.control.registry import (  # noqa: F401
     SHARED,
@@ -25,4 +25,5 @@ from kmfjax.control.registry import (  # noqa: F401
 )
 
 __all__ = ["Controller", "ControllerConfig", "ControllerSpec", "Aux", "Init", "Step", "Status", "init_status",
-           "episode_step", "register", "get", "names", "build", "spec_of", "SHARED", "PHASES", "REASONS", "DONE"]
+           "episode_step", "register", "get", "names", "build", "spec_of", "SHARED", "EpisodeSettings", "PHASES", "REASONS",
+           "DONE"]

@@ -35,13 +35,13 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_NONE, REASON_NUMERICAL, check_episode_settings
+from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_NONE, REASON_NUMERICAL, EpisodeSettings, check_step_size
 from kmfjax.dq import dq_dist, dq_twist
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.registry import Controller, register
 from kmfjax.control.stepping import intermediate_target
 from kmfjax.control.termination import Confirmation, confirm, fill_missing, init_termination, missing
-from kmfjax.control.episode import SHARED_DEFAULTS, check_choices  # _StepConfig: the shared trio's defaults, its choices
+from kmfjax.control.episode import check_choices  # _StepConfig: its choices
 
 __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyden_step", "dls_step", "broyden", "dls",
            "twist"]
@@ -49,20 +49,17 @@ __all__ = ["BroydenConfig", "DLSConfig", "BaselineState", "init", "step", "broyd
 
 @dataclasses.dataclass(frozen=True)
 class _StepConfig:
-    """Settings both baselines share: the success criterion, the budget and the step."""
+    """Settings both baselines share: the step."""
 
-    sigma: float = SHARED_DEFAULTS.sigma
-    budget: int = SHARED_DEFAULTS.budget
     step_size: float = 0.08
     damping: float = 0.02
     max_joint_step: float = 0.1
-    confirm: int = SHARED_DEFAULTS.confirm
 
     def __post_init__(self):
         def bad(key, msg):
             raise ValueError(f"controller.{key} {msg}")
 
-        check_episode_settings(self)
+        check_step_size(self)
         check_choices(self, "controller")
         if not self.damping >= 0:
             bad("damping", f"must be >= 0, got {self.damping}")
@@ -115,14 +112,16 @@ class BaselineState:
 twist = dq_twist
 
 
-def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tracker_noise=(0.0, 0.0), settles=False) -> BaselineState:
-    """Initial state; ``tracker_noise`` as for KMF (``kmfjax.control.kmf.init``): the shared termination uses it."""
+def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tracker_noise=(0.0, 0.0), settles=False, *,
+         episode: EpisodeSettings) -> BaselineState:
+    """Initial state; ``tracker_noise`` as for KMF (``kmfjax.control.kmf.init``): the shared termination uses it
+    and ``episode.confirm``."""
     n, m = int(n_points), int(n_actuators)
     if S is None:
         raise ValueError("the baselines need the actuator mask S (n, m) (the oracle assignment)")
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     probing = isinstance(config, BroydenConfig)
-    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, episode.confirm, tracker_noise, settles)
     return BaselineState(
         status=init_status(EXPLORE if probing else EXPLOIT),
         S=jnp.asarray(S, dtype),
@@ -169,10 +168,10 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
     return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
 
 
-def _step(config, state: BaselineState, observation, targets, learn, jacobian):
+def _step(config, state: BaselineState, observation, targets, learn, jacobian, sigma):
     """The step both baselines share: ``learn(state, obs, active) -> (J, probing, b_probe, probe_index)`` (the
     state's own estimate and probe plan) and ``jacobian(J) -> (6 n, m)``, the Jacobian the damped
-    least-squares command uses. Returns ``(state, b (m,), info)``.
+    least-squares command uses; ``sigma`` the episode's success threshold. Returns ``(state, b (m,), info)``.
 
     A frame with a control point missing (NaN) is a hold, as for KMF (``kmfjax.control.termination``).
     """
@@ -185,7 +184,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian):
     J, probing, b_probe, probe_index = learn(state, obs, active)
 
     dist = dq_dist(obs, targets)
-    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, sigma,
                                                    state.confirm_frames, seen & ~probing, status.tracking)
     numerical = ~jnp.all(jnp.isfinite(J))
 
@@ -233,12 +232,13 @@ def _no_learning(state: BaselineState, obs, active):
     return state.J, jnp.asarray(False), jnp.zeros_like(state.last_b), state.probe_index
 
 
-def broyden_step(config: BroydenConfig, state: BaselineState, observation, targets):
+def broyden_step(config: BroydenConfig, state: BaselineState, observation, targets, *, episode: EpisodeSettings):
     """One Broyden step (poses only): ``(state, b (m,), info)``."""
-    return _step(config, state, observation, targets, lambda st, obs, active: _broyden_learn(config, st, obs, active), lambda J: J)
+    return _step(config, state, observation, targets, lambda st, obs, active: _broyden_learn(config, st, obs, active),
+                 lambda J: J, episode.sigma)
 
 
-def dls_step(config: DLSConfig, state: BaselineState, observation, targets, joints, model):
+def dls_step(config: DLSConfig, state: BaselineState, observation, targets, joints, model, *, episode: EpisodeSettings):
     """One DLS step with the model's true Jacobian at ``joints (m,)``: ``(state, b (m,), info)``.
 
     ``model``: ``kmfjax.control.registry.Aux``-like, with ``jacobian(q) -> (6 n, m)`` (the model's task
@@ -248,32 +248,33 @@ def dls_step(config: DLSConfig, state: BaselineState, observation, targets, join
     def jacobian(J):
         return model.jacobian(joints.astype(dtype)).astype(dtype)
 
-    return _step(config, state, observation, targets, _no_learning, jacobian)
+    return _step(config, state, observation, targets, _no_learning, jacobian, episode.sigma)
 
 
-def step(config, state: BaselineState, observation, targets, joints=None, model=None):
+def step(config, state: BaselineState, observation, targets, joints=None, model=None, *, episode: EpisodeSettings):
     """One step of either baseline: ``(state, b (m,), info)``; ``joints`` and ``model`` (an ``Aux``) are used by DLS only."""
     if isinstance(config, DLSConfig):
-        return dls_step(config, state, observation, targets, joints, model)
-    return broyden_step(config, state, observation, targets)
+        return dls_step(config, state, observation, targets, joints, model, episode=episode)
+    return broyden_step(config, state, observation, targets, episode=episode)
 
 
-def broyden(config: BroydenConfig) -> Controller:
+def broyden(config: BroydenConfig, episode: EpisodeSettings) -> Controller:
     """Broyden's method as a ``kmfjax.control.registry.Controller`` (registered as ``"broyden"``): poses only, up to
     ``m`` probe steps beyond the budget (skipped inactive actuators)."""
     return Controller(
         init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
-                                                       settles=settles),
-        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets))
+                                                       settles=settles, episode=episode),
+        step=lambda state, observation, targets, aux: broyden_step(config, state, observation, targets, episode=episode))
 
 
-def dls(config: DLSConfig) -> Controller:
+def dls(config: DLSConfig, episode: EpisodeSettings) -> Controller:
     """The model-based oracle as a ``kmfjax.control.registry.Controller`` (registered as ``"dls"``): it is given the
     joint positions and its model (``needs_model``)."""
     return Controller(
         init=lambda key, n, m, S, noise, settles: init(config, key, n, m, S, dtype=S.dtype, tracker_noise=noise,
-                                                       settles=settles),
-        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints, aux))
+                                                       settles=settles, episode=episode),
+        step=lambda state, observation, targets, aux: dls_step(config, state, observation, targets, aux.joints, aux,
+                                                               episode=episode))
 
 
 def _broyden_extra_steps(config: BroydenConfig, m: int) -> int:

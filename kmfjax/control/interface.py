@@ -32,11 +32,9 @@ __all__ = ["Controller", "ControllerConfig", "Aux", "Init", "Step", "State"]
 
 
 class ControllerConfig(Protocol):
-    """What every registered controller's config has (a frozen dataclass: hashable, a static argument)."""
-
-    sigma: float
-    budget: int
-    confirm: int
+    """A registered controller's config: a frozen dataclass (hashable, a static argument of the compiled
+    episode) of the controller's own settings. The episode's settings (``sigma``, ``budget``, ``confirm``)
+    are not in it: they are ``kmfjax.control.episode.EpisodeSettings``, given to the controller's ``make``."""
 
 
 class State(Protocol):

@@ -1,7 +1,8 @@
 """The kinematic-model-free multi-point controller (paper Section 4, docs/design.md section 3).
 
-Pure functions on an immutable state: ``init(config, key, n, m, S)`` and
-``step(config, state, observation, targets) -> (state, b, info)``.
+Pure functions on an immutable state: ``init(config, key, n, m, S, episode=...)`` and
+``step(config, state, observation, targets, episode=...) -> (state, b, info)``; ``episode`` is the
+episode's settings (``kmfjax.control.episode.EpisodeSettings``: ``sigma``, ``budget``, ``confirm``).
 
 What the controller can see is structural: ``step`` receives only the
 tracked control-point poses (``observation (n, 8)``, DQs) and the targets
@@ -56,7 +57,7 @@ import jax.numpy as jnp
 
 from kmfjax.dq import dq_dist, dq_rel
 from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
-                      REASON_NUMERICAL)
+                                    REASON_NUMERICAL, EpisodeSettings)
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.kmf_config import EXPLORE_MARGIN, KMFConfig
 from kmfjax.control.kmf_proposal import exploit_proposal
@@ -116,7 +117,7 @@ def exploration_steps(config: KMFConfig, S: jax.Array, unknown: bool = False) ->
 
 
 def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=None, dtype=jnp.float32,
-         tracker_noise=(0.0, 0.0), settles=False) -> KMFState:
+         tracker_noise=(0.0, 0.0), settles=False, *, episode: EpisodeSettings) -> KMFState:
     """Initial state. ``S (n, m)`` is required with ``discovery="oracle"`` and ignored with ``"probe"``.
 
     ``tracker_noise``: the tracker's specification ``[position std (m), rotation std (rad)]`` (may be
@@ -133,7 +134,7 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         S = jnp.zeros((n, m), dtype)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
     probe = config.discovery == "probe"
-    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, config.confirm, tracker_noise, settles)
+    confirmation, noise_floor, confirm_frames = init_termination(n, dtype, episode.confirm, tracker_noise, settles)
     return KMFState(
         status=init_status(DISCOVERY if probe else EXPLORE),
         S=S,
@@ -187,7 +188,7 @@ def _surprise_threshold(config: KMFConfig, state: KMFState) -> jax.Array:
     return jnp.where(known >= max(config.surprise_window // 4, 1), scaled, jnp.inf)
 
 
-def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: jax.Array):
+def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: jax.Array, *, episode: EpisodeSettings):
     """One controller step. ``observation, targets: (n, 8)`` -> ``(state, b (m,), info)``.
 
     A point missing from ``observation`` (a NaN row: the tracker lost it) makes the frame a
@@ -250,9 +251,9 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
         worse = aimed > state.last_total + config.trust_margin * jnp.sqrt(2.0 * n) * state.noise_floor
         factor = jnp.where(worse, config.trust_shrink, config.trust_grow)
         radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
-    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, config.sigma,
+    confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, episode.sigma,
                                                    state.confirm_frames, seen & ~in_discovery, status.tracking)
-    out_of_budget = status.steps >= config.budget
+    out_of_budget = status.steps >= episode.budget
     stop = ~in_discovery & (reached | out_of_budget)
     # Holding while success is being confirmed, or on a frame with a point missing.
     pause_now = ~seen | confirming
@@ -336,7 +337,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     return new, b, info
 
 
-def controller(config: KMFConfig) -> Controller:
+def controller(config: KMFConfig, episode: EpisodeSettings) -> Controller:
     """The KMF controller as a ``kmfjax.control.registry.Controller`` (registered as ``"kmf"``).
 
     It sees the poses only (``needs_model`` is false); with ``discovery="probe"`` it takes ``2 m``
@@ -348,10 +349,10 @@ def controller(config: KMFConfig) -> Controller:
 
     def init_fn(key, n, m, S, tracker_noise, settles):
         return init(config, key, n, m, S if oracle else None, dtype=S.dtype, tracker_noise=tracker_noise,
-                    settles=settles)
+                    settles=settles, episode=episode)
 
     def step_fn(state, observation, targets, aux):
-        return step(config, state, observation, targets)
+        return step(config, state, observation, targets, episode=episode)
 
     def on_change(state, reset):
         n, m = state.S.shape

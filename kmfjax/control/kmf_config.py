@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from kmfjax.control.episode import SHARED_DEFAULTS, check_choices, check_episode_settings
+from kmfjax.control.episode import check_choices, check_step_size
 from kmfjax.control.regression import RegressionConfig
 
 __all__ = ["KMFConfig", "EXPLORE_MARGIN"]
@@ -29,10 +29,6 @@ class KMFConfig:
     docs/real-conditions.md section 3 and the open choices of the paper in docs/design.md section 3.
 
     Attributes:
-      sigma, budget, confirm: the shared settings (top-level keys of a run): success when every
-        point is within ``sigma`` (``dq_dist``) of its target; at most ``budget`` commands
-        (discovery excluded); ``confirm`` held frames to confirm success with a noisy tracker or
-        servos that settle (``kmfjax.control.termination``).
       k: neighbours taken from the memory for each regression (Eqs. 22-23).
       capacity: observations the memory holds (a ring buffer; the oldest is overwritten).
       step_size: how far one step aims, in ``dq_dist``: the intermediate target is
@@ -87,8 +83,6 @@ class KMFConfig:
     """
 
     k: int = 16
-    sigma: float = SHARED_DEFAULTS.sigma
-    budget: int = SHARED_DEFAULTS.budget
     step_size: float = 0.08
     tau: float = 0.03
     n_explore: int | None = None
@@ -108,7 +102,6 @@ class KMFConfig:
     dither: float = 0.01
     track_dither: float = 0.001
     track_reexplore: int = 3
-    confirm: int = SHARED_DEFAULTS.confirm
     surprise: Literal["fixed", "median", "spec"] = "spec"
     surprise_window: int = 16
     surprise_factor: float = 4.0
@@ -129,7 +122,7 @@ class KMFConfig:
             bad("capacity", f"must be >= 1, got {self.capacity}")
         if int(self.k) > int(self.capacity):
             bad("k", f"({self.k}) must not exceed controller.capacity ({self.capacity})")
-        check_episode_settings(self)
+        check_step_size(self)
         check_choices(self, "controller")
         if not self.tau >= 0:
             bad("tau", f"(exploration amplitude) must be >= 0, got {self.tau}")

@@ -58,12 +58,10 @@ dynamic plant still settles to the end of the scan.
 
     @dataclasses.dataclass(frozen=True)
     class GainConfig:            # hashable: the compiled episode is cached on it
-        sigma: float = 0.03      # sigma, budget and confirm are shared settings (top-level keys)
-        budget: int = 150
-        confirm: int = 3
         gain: float = 0.5
 
-    def make(config: GainConfig) -> kmfjax.control.registry.Controller: ...
+    def make(config: GainConfig, episode: kmfjax.EpisodeSettings) -> kmfjax.control.registry.Controller:
+        ...  # episode.sigma, episode.confirm: the episode's settings (top-level keys of a run)
 
     kmfjax.control.registry.register("gain", GainConfig, make, needs_S=False)
 
@@ -79,14 +77,14 @@ import importlib
 from typing import Any, Callable
 
 from kmfjax.control.interface import Aux, Controller, ControllerConfig  # noqa: F401  (the interface, re-exported)
-from kmfjax.control.episode import SharedSettings
+from kmfjax.control.episode import EpisodeSettings
 
 __all__ = ["Controller", "ControllerConfig", "Aux", "ControllerSpec", "register", "get", "names", "build", "spec_of",
            "needs_model", "needs_S", "extra_steps", "SHARED"]
 
-#: Settings every controller takes from the run's top-level keys, not from ``controller.*``: the fields of
-#: ``kmfjax.control.episode.SharedSettings`` (``sigma``, ``budget``, ``confirm``), their one definition.
-SHARED = tuple(f.name for f in dataclasses.fields(SharedSettings))
+#: The episode's settings, top-level keys of a run and never a controller's: the fields of
+#: ``kmfjax.control.episode.EpisodeSettings`` (``sigma``, ``budget``, ``confirm``), their one definition.
+SHARED = tuple(f.name for f in dataclasses.fields(EpisodeSettings))
 
 #: Modules that register the built-in controllers (imported on the first lookup).
 _BUILTIN_MODULES = ("kmfjax.control.kmf", "kmfjax.control.baselines")
@@ -102,7 +100,8 @@ def _no_extra_steps(config, m: int) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class ControllerSpec:
-    """A registered controller: ``name``, its settings' dataclass ``config`` and ``make(config) -> Controller``.
+    """A registered controller: ``name``, its settings' dataclass ``config`` and ``make(config, episode) -> Controller``
+    (``episode``: the episode's settings, ``kmfjax.control.episode.EpisodeSettings``).
 
     ``groups``: fields of ``config`` that are built from top-level config groups of the same name
     (KMF's ``regression``), each a dataclass made from that group's keys.
@@ -119,22 +118,23 @@ class ControllerSpec:
 
     name: str
     config: type
-    make: Callable[[Any], Controller]
+    make: Callable[[Any, EpisodeSettings], Controller]
     groups: tuple[str, ...] = ()
     needs_model: bool = False
     needs_S: Callable[[Any], bool] = _always
     extra_steps: Callable[[Any, int], int] = _no_extra_steps
 
     def settings(self) -> tuple[str, ...]:
-        """The keys of ``controller.*`` this controller has (its config's fields less the shared and group ones)."""
-        return tuple(f.name for f in dataclasses.fields(self.config) if f.name not in SHARED + self.groups)
+        """The keys of ``controller.*`` this controller has (its config's fields less the group ones)."""
+        return tuple(f.name for f in dataclasses.fields(self.config) if f.name not in self.groups)
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
 _loaded = False
 
 
-def register(name: str, config: type, make: Callable[[Any], Controller], groups=(), *, needs_model: bool = False,
+def register(name: str, config: type, make: Callable[[Any, EpisodeSettings], Controller], groups=(), *,
+             needs_model: bool = False,
              needs_S: bool | Callable[[Any], bool] = True,
              extra_steps: Callable[[Any, int], int] | None = None) -> ControllerSpec:
     """Register ``make`` under ``name`` for configs of the frozen dataclass ``config``, with its static
@@ -147,9 +147,10 @@ def register(name: str, config: type, make: Callable[[Any], Controller], groups=
     if not dataclasses.is_dataclass(config) or not config.__dataclass_params__.frozen:
         raise TypeError(f"controller {name!r}: config must be a frozen dataclass (it is a static, hashable "
                         f"argument of the compiled episode), got {config!r}")
-    missing = [k for k in SHARED if k not in {f.name for f in dataclasses.fields(config)}]
-    if missing:
-        raise TypeError(f"controller {name!r}: config {config.__name__} needs the shared fields {missing}")
+    episodes = [k for k in SHARED if k in {f.name for f in dataclasses.fields(config)}]
+    if episodes:
+        raise TypeError(f"controller {name!r}: config {config.__name__} has the episode's settings {episodes}: they "
+                        f"are the episode's (kmfjax.EpisodeSettings), given to make(config, episode)")
     old = _REGISTRY.get(name)
     if old is not None and old.config.__qualname__ != config.__qualname__:
         raise ValueError(f"controller {name!r} is already registered (config {old.config.__name__})")
@@ -199,9 +200,9 @@ def spec_of(config) -> ControllerSpec:
                     f"(kmfjax.control.registry.register); registered: {sorted(_REGISTRY)}")
 
 
-def build(config) -> Controller:
-    """The ``Controller`` for ``config`` (an instance of a registered config class)."""
-    return spec_of(config).make(config)
+def build(config, episode: EpisodeSettings = EpisodeSettings()) -> Controller:
+    """The ``Controller`` for ``config`` (an instance of a registered config class) in episodes of ``episode``."""
+    return spec_of(config).make(config, episode)
 
 
 def needs_model(config) -> bool:

@@ -1,7 +1,7 @@
 """How episodes are run (``EngineConfig``), how many frames an episode's scan has (``n_iterations``,
 ``scan_length``), the buckets that budgets and batches are rounded up to, so that nearby ones share a
 compiled program (``budget_bucket``, ``chunk_bucket``), and the static key an episode program is compiled for
-(``program_config``).
+(``program_config``). The budget is the episode's (``kmfjax.control.episode.EpisodeSettings``).
 
 ``kmfjax.engine.rollout`` re-exports ``EngineConfig``, ``n_iterations``, ``scan_length``, ``program_config`` and
 ``SETTLE_STEPS`` (its users import them from there).
@@ -89,10 +89,10 @@ class EngineConfig:
         check_tracker(self.noise_pos, self.noise_rot, self.dropout_rate, self.dropout_burst)
 
 
-def n_iterations(config, m: int) -> int:
-    """Scan length: the budget, the steps the controller takes beyond it (its spec's ``extra_steps``: KMF's
-    discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
-    return int(config.budget) + extra_steps(config, m) + 1
+def n_iterations(config, episode, m: int) -> int:
+    """Scan length: the episode's budget, the steps the controller of ``config`` takes beyond it (its spec's
+    ``extra_steps``: KMF's discovery probes, Broyden's skipped inactive actuators) and a final judgement."""
+    return int(episode.budget) + extra_steps(config, m) + 1
 
 
 #: The budgets a scan is compiled for when the budget is data (``EngineConfig.traced_numbers``): a budget runs
@@ -120,21 +120,22 @@ def chunk_bucket(episodes: int) -> int:
     return 3 * p // 4 if p >= 4 and 3 * p // 4 >= episodes else p
 
 
-def with_budget(config, budget):
-    """A copy of ``config`` with ``budget`` (a static bucket, or the traced budget inside the program); the copy
-    bypasses ``__post_init__``, as ``kmfjax.engine.traced`` does."""
-    new = copy.copy(config)
+def with_budget(episode, budget):
+    """A copy of ``episode`` (``EpisodeSettings``) with ``budget`` (a static bucket, or the traced budget inside
+    the program); the copy bypasses ``__post_init__``, as ``kmfjax.engine.traced`` does."""
+    new = copy.copy(episode)
     object.__setattr__(new, "budget", budget)
     return new
 
 
-def program_config(config, engine: EngineConfig):
-    """The static configuration the episode program of ``config`` is compiled for (``rollout.compiled_chunk``'s
-    key): with ``engine.traced_numbers``, its ``structure`` (the float settings are data) with the budget's
-    bucket for its budget (the budget is data too: budgets of one bucket share the program); else ``config``."""
+def program_config(config, episode, engine: EngineConfig):
+    """``(config, episode)``: the static controller settings and episode settings the episode program is
+    compiled for (``rollout.compiled_chunk``'s key). With ``engine.traced_numbers``, their ``structure`` (the
+    float settings, ``sigma`` among them, are data) with the budget's bucket for the budget (the budget is
+    data too: budgets of one bucket share the program); else both as they are."""
     if not engine.traced_numbers:
-        return config
-    return with_budget(structure(config), budget_bucket(config.budget))
+        return config, episode
+    return structure(config), with_budget(structure(episode), budget_bucket(episode.budget))
 
 
 #: Controller steps a dynamic plant runs on, holding the last command, after the scan: the pose that
@@ -143,7 +144,7 @@ def program_config(config, engine: EngineConfig):
 SETTLE_STEPS = 25
 
 
-def scan_length(config, m: int, tracking: bool, settling: bool) -> int:
-    """The scan iterations of an episode of ``config`` (past the opening one): ``budget + 1`` frames for a
-    tracking task, else ``n_iterations`` and, on a dynamic plant, ``SETTLE_STEPS`` more."""
-    return int(config.budget) + 1 if tracking else n_iterations(config, m) + (SETTLE_STEPS if settling else 0)
+def scan_length(config, episode, m: int, tracking: bool, settling: bool) -> int:
+    """The scan iterations of an episode of ``config`` and ``episode`` (past the opening one): ``budget + 1``
+    frames for a tracking task, else ``n_iterations`` and, on a dynamic plant, ``SETTLE_STEPS`` more."""
+    return int(episode.budget) + 1 if tracking else n_iterations(config, episode, m) + (SETTLE_STEPS if settling else 0)

@@ -42,7 +42,7 @@ import numpy as np
 from kmfjax.engine import program_store
 from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
-from kmfjax.control.episode import DONE
+from kmfjax.control.episode import DONE, EpisodeSettings
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
 from kmfjax.control.bookkeeping import episode_step, start_tracking
 from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
@@ -59,11 +59,12 @@ __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "prog
            "check_targets"]
 
 
-def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = True, axis_name=None):
+def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: bool = True, axis_name=None):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
     ``config``: a registered controller's settings (``kmfjax.control.registry``); the engine uses only its
-    ``Controller`` interface. ``model`` is the plant a model-based controller (DLS) believes in; the
+    ``Controller`` interface. ``episode``: the episode's settings (``EpisodeSettings``: ``sigma``, ``budget``,
+    ``confirm``), which the engine and the controller it builds share. ``model`` is the plant a model-based controller (DLS) believes in; the
     others are not given it. ``extra``: ``noise (2,)`` and ``dropout (2,)`` (the tracker, see
     ``kmfjax.sim.tracker``) and, with ``change``, ``after`` (the plant from step
     ``change_step`` on), ``change_step`` and ``reset_memory`` (bool: the controller's
@@ -73,9 +74,9 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     within ``sigma``. A non-finite true pose (the plant failed) ends the episode as
     ``numerical`` (a missing tracker frame does not).
 
-    ``config`` may be a ``kmfjax.engine.traced.structure``: its float settings then come from
-    ``extra["numbers"]`` (path -> array), so one compiled program serves every value of them. With
-    ``extra["budget"]`` (an int), ``config.budget`` is the scan's bucket (``budget_bucket``) and the budget
+    ``config`` and ``episode`` may be structures (``kmfjax.engine.traced.structure``): their float settings then come from
+    ``extra["numbers"]`` and ``extra["episode"]`` (path -> array), so one compiled program serves every value of
+    them. With ``extra["budget"]`` (an int), ``episode.budget`` is the scan's bucket (``budget_bucket``) and the budget
     itself is that number: from the scan iteration where the budget's own scan would have ended on, nothing
     changes (the controller's state is held, no command is sent, the plant is not advanced), so the results
     are those of a scan of the budget's own length, and ``run_episodes`` cuts the traces to it.
@@ -83,14 +84,15 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     ``axis_name``: the name of the ``vmap`` axis the episodes run under (``compiled_chunk``'s), so that the
     loop ends when all of them have finished without being batched itself (``kmfjax.engine.loop``).
     """
-    static = config
+    static, static_episode = config, episode
 
     def run(plant: Plant, task: Task, key: jax.Array, S: jax.Array, model: Plant, extra: dict):
         config = with_numbers(static, extra["numbers"]) if extra.get("numbers") else static
+        episode = with_numbers(static_episode, extra["episode"]) if extra.get("episode") else static_episode
         bucketed = extra.get("budget") is not None
         if bucketed:
-            config = with_budget(config, extra["budget"])
-        ctrl = build(config)
+            episode = with_budget(episode, extra["budget"])
+        ctrl = build(config, episode)
         with_model = needs_model(config)
         n, m = plant.n_points, plant.n_joints
         # A kinematic or quasi-static plant starts unobserved and the scan opens with an extra iteration (-1)
@@ -117,9 +119,9 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         def goal(i):  # (aim, want): what step i aims at, and what it is judged on
             return stages.goal(task.targets, task.path, i, extra["lookahead"] if tracking else None)
 
-        T = scan_length(static, m, tracking, settling)  # the compiled scan (the bucket's, where budgets are data)
+        T = scan_length(static, static_episode, m, tracking, settling)  # the compiled scan (the bucket's, where budgets are data)
         # The scan of this episode's own budget: the iterations from it on change nothing.
-        T_own = T - static.budget + extra["budget"] if bucketed else T
+        T_own = T - static_episode.budget + extra["budget"] if bucketed else T
 
         def body(carry, i):
             ps, cs, left, fault, at_stop = carry
@@ -134,7 +136,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
                                                    first if lead else None)
             aux = model_aux(pl, model, ps) if with_model else None
             aim, want = goal(i)
-            cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux, config.budget)
+            cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux, episode.budget)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
             # iteration keeps the controller's state and sends nothing.
             cs_new, b = stages.hold(fault | first | past, cs, cs_new, b)
@@ -170,7 +172,7 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
         # as it is at the end.
         final = dq_dist(observe(plant_at(T_own), ps).astype(task.targets.dtype), goal(T_own)[1])
         st = cs.status
-        success, reason = stages.judge(st, final, at_stop, config.sigma, fault, tracking)
+        success, reason = stages.judge(st, final, at_stop, episode.sigma, fault, tracking)
         res = {
             "success": success,
             "steps": st.steps,
@@ -193,18 +195,19 @@ def episode_fn(config, trace: bool, change: bool = False, early_exit: bool = Tru
     return run
 
 
-def compiled_chunk(config, trace: bool, plant_batched: bool = False, change: bool = False, early_exit: bool = True):
-    """The jitted, vmapped (over ``EPISODES_AXIS``) episode program of ``config`` (``episode_fn``), memoised per
-    (config, trace, batched plant, change, early exit): ``fn(plant, tasks, keys, S, model, extra)``.
-    ``compiled_chunk.cache_info()`` tells how many configurations this process has built programs for."""
-    return _compiled_chunk(config, bool(trace), bool(plant_batched), bool(change), bool(early_exit))
+def compiled_chunk(config, episode, trace: bool, plant_batched: bool = False, change: bool = False,
+                   early_exit: bool = True):
+    """The jitted, vmapped (over ``EPISODES_AXIS``) episode program of ``config`` and ``episode`` (``episode_fn``),
+    memoised per (config, episode, trace, batched plant, change, early exit): ``fn(plant, tasks, keys, S, model,
+    extra)``. ``compiled_chunk.cache_info()`` tells how many configurations this process has built programs for."""
+    return _compiled_chunk(config, episode, bool(trace), bool(plant_batched), bool(change), bool(early_exit))
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_chunk(config, trace: bool, plant_batched: bool, change: bool, early_exit: bool):
-    ep = episode_fn(config, trace, change, early_exit, EPISODES_AXIS)
+def _compiled_chunk(config, episode, trace: bool, plant_batched: bool, change: bool, early_exit: bool):
+    ep = episode_fn(config, episode, trace, change, early_exit, EPISODES_AXIS)
     pa = 0 if plant_batched else None
-    extra_axes = {"noise": None, "dropout": None, "numbers": None, "lookahead": None, "budget": None,  # lookahead: tracking only
+    extra_axes = {"noise": None, "dropout": None, "numbers": None, "episode": None, "lookahead": None, "budget": None,  # lookahead: tracking only
                   **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes), axis_name=EPISODES_AXIS))
 
@@ -224,6 +227,7 @@ def run_episodes(
     plant_batched: bool = False,
     model: Plant | None = None,
     plant_after: Plant | None = None,
+    episode: EpisodeSettings = EpisodeSettings(),
 ) -> dict[str, np.ndarray]:
     """Run ``len(tasks)`` episodes; returns NumPy arrays with a leading episode axis.
 
@@ -243,6 +247,8 @@ def run_episodes(
         plant to study a mis-specified model. Ignored by the others.
       plant_after: with ``engine.change_step > 0``, the robot from that step
         on (same structure as ``plant``, e.g. a longer link).
+      episode: the episode's settings (``EpisodeSettings``): the success threshold ``sigma``, the step
+        ``budget`` and the ``confirm`` frames, the same for every controller.
 
     Returns:
       ``success (B,)``, ``steps (B,)``, ``explore_steps``, ``discovery_steps``,
@@ -262,7 +268,7 @@ def run_episodes(
         )
     check_targets(tasks.targets)
     if tasks.path is not None:
-        check_paths(tasks.path, B, n, int(config.budget) + 1)
+        check_paths(tasks.path, B, n, int(episode.budget) + 1)
     dtype = jnp.dtype(engine.dtype)
     if dtype == jnp.float64 and not jax.config.jax_enable_x64:
         raise ValueError("engine.dtype='float64' needs JAX's x64 mode: run inside `with jax.enable_x64(True):` "
@@ -303,18 +309,19 @@ def run_episodes(
             raise ValueError("plant_after must have the structure of plant (same robot topology, sites and mode)")
     # One program per structure: the float settings are data (kmfjax.engine.traced), so a sweep over them
     # compiles once.
-    static = program_config(config, engine)
+    static, static_episode = program_config(config, episode, engine)
     variant = (bool(engine.trace), bool(plant_batched), change, bool(engine.early_exit))
-    fn = compiled_chunk(static, *variant)
+    fn = compiled_chunk(static, static_episode, *variant)
     # The inputs are made on the host (NumPy): a conversion on the device would compile a small program.
     values = {k: np.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
-    extra = {"numbers": values,
+    episode_values = {k: np.asarray(v, dtype) for k, v in numbers(episode).items()} if engine.traced_numbers else {}
+    extra = {"numbers": values, "episode": episode_values,
              "noise": np.asarray([engine.noise_pos, engine.noise_rot], dtype),
              "dropout": np.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
              "lookahead": np.int32(engine.lookahead),
-             "budget": np.int32(config.budget) if engine.traced_numbers else None}
+             "budget": np.int32(episode.budget) if engine.traced_numbers else None}
     tracking, settling = tasks.path is not None, plant.settles and tasks.path is None
-    frames = scan_length(config, m, tracking, settling)
+    frames = scan_length(config, episode, m, tracking, settling)
     outs = []
     done = 0
     per = chunk // D
@@ -349,7 +356,7 @@ def run_episodes(
             args = (pl, take(tasks), put(keys[d * per:(d + 1) * per]), put(S), put(model), put(ex))
             with matmul_precision(engine.matmul_precision):  # per thread: each device's thread traces its own
                 if D == 1:  # a stored program, when there is one, neither traces nor compiles
-                    return program_store.call("episodes", (static, *variant), fn, args)
+                    return program_store.call("episodes", (static, static_episode, *variant), fn, args)
                 return fn(*args)
 
         if D == 1:

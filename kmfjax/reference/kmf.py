@@ -116,8 +116,9 @@ def _check(config) -> None:
                          f"{paper}, n_reexplore = n_explore) only, got {other}")
 
 
-def run_episode(arm: KinematicArm, start_q, targets, S, config, rng: np.random.Generator) -> dict:
-    """One episode. ``targets (n, 8)``, ``S (n, m)``; ``config`` a ``KMFConfig``.
+def run_episode(arm: KinematicArm, start_q, targets, S, config, rng: np.random.Generator, episode) -> dict:
+    """One episode. ``targets (n, 8)``, ``S (n, m)``; ``config`` a ``KMFConfig``; ``episode`` the episode's
+    settings (anything with ``sigma`` and ``budget``, such as ``kmfjax.EpisodeSettings``).
 
     Returns ``success``, ``steps`` (commands sent), ``explore_steps``,
     ``reason`` (``"none"``, ``"budget"``, ``"numerical"``), ``final_dist (n,)``
@@ -137,7 +138,7 @@ def run_episode(arm: KinematicArm, start_q, targets, S, config, rng: np.random.G
     last_pose = last_b = predicted = None
     last_exploit = False
     reason = "budget"
-    for _ in range(int(config.budget) + 1):
+    for _ in range(int(episode.budget) + 1):
         obs = arm.observe()
         if last_pose is not None:
             disp = dq_rel(last_pose, obs)
@@ -148,10 +149,10 @@ def run_episode(arm: KinematicArm, start_q, targets, S, config, rng: np.random.G
             reason = "numerical"
             break
         dist = dq_dist(obs, targets)
-        if np.all(dist < config.sigma):
+        if np.all(dist < episode.sigma):
             reason = "none"
             break
-        if steps >= config.budget:
+        if steps >= episode.budget:
             break
         if explore_left > 0:
             b = rng.uniform(-config.tau, config.tau, m) * active
@@ -194,9 +195,11 @@ def _exploit(config, reg, mem: _Memory, obs, targets, dist, S):
     return A.T @ w, dqlc(psi, w)
 
 
-def run_episodes(robot, tasks, S, config, seed: int = 0, n_enabled=None, progress=None) -> dict[str, np.ndarray]:
+def run_episodes(robot, tasks, S, config, seed: int = 0, n_enabled=None, progress=None, *,
+                 episode) -> dict[str, np.ndarray]:
     """Episodes one after another. ``tasks``: a ``Task`` (or anything with ``start_q (B, m)`` and
-    ``targets (B, n, 8)``); episode ``i`` draws its exploration from ``default_rng([seed, i])``.
+    ``targets (B, n, 8)``); episode ``i`` draws its exploration from ``default_rng([seed, i])``; ``episode``
+    as for ``run_episode``.
 
     Returns arrays with a leading episode axis (``reason`` as strings).
     """
@@ -205,7 +208,7 @@ def run_episodes(robot, tasks, S, config, seed: int = 0, n_enabled=None, progres
     targets = np.asarray(tasks.targets, dtype=float)
     out = []
     for i in range(len(start_q)):
-        out.append(run_episode(arm, start_q[i], targets[i], S, config, np.random.default_rng([seed, i])))
+        out.append(run_episode(arm, start_q[i], targets[i], S, config, np.random.default_rng([seed, i]), episode))
         if progress is not None:
             progress(i + 1, len(start_q))
     return {key: np.asarray([o[key] for o in out]) for key in out[0]}

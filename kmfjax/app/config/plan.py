@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from kmfjax.control import registry
 from kmfjax.sim import robots
 from kmfjax.engine.rollout import EngineConfig, episode_devices
-from kmfjax.control.episode import SharedSettings
+from kmfjax.control.episode import EpisodeSettings
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.control.registry import ControllerConfig
 from kmfjax.sim.robots import Robot
@@ -49,8 +49,8 @@ class Cell:
 class Plan:
     """A validated run: everything the run loop, the cells and the report need, and nothing else.
 
-    ``controller``: the registered controller's config (``sigma``, ``budget``, ``confirm`` included);
-    ``label``: its name in the results; ``robots``: arrangement -> the true robot (at the start of
+    ``controller``: the registered controller's config; ``episode``: the episode's settings (``sigma``,
+    ``budget``, ``confirm``, the run's top-level keys); ``label``: its name in the results; ``robots``: arrangement -> the true robot (at the start of
     an episode); ``models``: arrangement -> the robot a model-based controller believes in (the
     nominal one); ``after``: arrangement -> the robot after a mid-episode change (empty without one);
     ``config``: the resolved config as a dict (written to ``config.yaml``; the run store's
@@ -62,6 +62,7 @@ class Plan:
     seed: int
     episodes: int
     controller: ControllerConfig
+    episode: EpisodeSettings
     label: str
     plant: PlantConfig
     engine: EngineConfig
@@ -161,11 +162,11 @@ def plan(cfg) -> Plan:
     """
     _check_known_keys(cfg)
     config = _container(cfg)
-    # Each group's values are checked by its dataclass (kmfjax.app.config.schema's settings, the shared trio's
-    # kmfjax.control.episode.SharedSettings, EngineConfig, PlantConfig, the controller's config): their messages
+    # Each group's values are checked by its dataclass (kmfjax.app.config.schema's settings, the episode's
+    # kmfjax.control.episode.EpisodeSettings, EngineConfig, PlantConfig, the controller's config): their messages
     # start with the key.
     run = _wrap("run", settings_of, RunSettings, config)
-    _wrap("sigma", settings_of, SharedSettings, config)
+    episode = _wrap("sigma", settings_of, EpisodeSettings, config)
     controller = _controller_config(cfg)
     scenario = _wrap("scenario", settings_of, ScenarioSettings, config["scenario"])
     engine = _engine_config(config["engine"], scenario)
@@ -221,7 +222,8 @@ def plan(cfg) -> Plan:
             for name in tasks:
                 cells.append(Cell(len(cells), arr, tuple(robot.sites), int(d), name))
     return Plan(experiment=str(run.experiment), scenario=str(scenario.name), seed=int(run.seed),
-                episodes=int(run.episodes), controller=controller, label=controller_label(cfg), plant=plant_cfg,
+                episodes=int(run.episodes), controller=controller, episode=episode, label=controller_label(cfg),
+                plant=plant_cfg,
                 engine=engine, task=task, robots=robots_by, models=models, after=after, cells=tuple(cells),
                 paper=None if run.paper is None else str(run.paper), progress=bool(run.progress),
                 compilation_cache=config["engine"]["compilation_cache"], programs=bool(config["engine"]["programs"]),
@@ -282,8 +284,7 @@ def _controller_config(cfg):
     hints = typing.get_type_hints(spec.config)
     groups = {g: _wrap(g, hints[g], **_container(cfg[g])) for g in spec.groups}
     settings = {k: _hashable(v) for k, v in c.items()}
-    return _wrap("controller", spec.config, sigma=float(cfg.sigma), budget=int(cfg.budget), confirm=int(cfg.confirm),
-                 **groups, **settings)
+    return _wrap("controller", spec.config, **groups, **settings)
 
 
 def controller_label(cfg) -> str:

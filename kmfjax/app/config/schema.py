@@ -12,9 +12,9 @@ Layout of a composed config (``cfg``)::
     experiment: str          name written into every result row
     episodes: int            episodes per cell (a cell = arrangement x DOF x task)
     seed: int                the run's seed: targets and exploration keys
-    sigma: float             success threshold (dq_dist), every controller
-    budget: int              step budget, every controller
-    confirm: int             held frames whose mean pose must be within sigma for success, every controller
+    sigma: float             success threshold (dq_dist): the episode's, every controller alike
+    budget: int              step budget: the episode's
+    confirm: int             held frames whose mean pose must be within sigma for success: the episode's
     dofs: [int]              enabled-joint counts, one cell each ([] = plant.n_enabled)
     arrangements: {name: [site]}   control points, one cell each ({} = robot.sites)
     robot: RobotSchema       a robot spec (kmfjax.sim.robots.make)
@@ -30,7 +30,7 @@ so a default is written once: ``PlantSchema`` (``kmfjax.sim.plant.PlantConfig``)
 (``kmfjax.control.regression.RegressionConfig``), ``EngineSchema`` (``kmfjax.engine.rollout.EngineConfig``),
 the controllers' (``controller_schema``), and the three that are the app's own: ``TaskSchema``
 (``TaskSettings``), ``ScenarioSchema`` (``ScenarioSettings``) and the top-level keys of ``RunSchema``
-(``RunSettings``, and ``sigma``, ``budget``, ``confirm`` from ``kmfjax.control.episode.SharedSettings``).
+(``RunSettings``, and ``sigma``, ``budget``, ``confirm`` from ``kmfjax.control.episode.EpisodeSettings``).
 ``Literal`` choices become ``str`` keys for Hydra; the dataclasses check them (``check_choices``).
 ``RobotSchema`` too: from ``kmfjax.sim.robots.registry.RobotSpec``, the keys ``kmfjax.sim.robots.make`` reads.
 """
@@ -46,7 +46,7 @@ from typing import Any, Dict, List, Literal, Mapping, Optional
 
 from omegaconf import MISSING
 
-from kmfjax.control.episode import SharedSettings, literal_choices
+from kmfjax.control.episode import EpisodeSettings, literal_choices
 from kmfjax.engine.rollout import EngineConfig
 from kmfjax.sim.plant import PlantConfig
 from kmfjax.sim.robots.registry import RobotSpec
@@ -90,7 +90,7 @@ class ScenarioSettings:
 
 @dataclasses.dataclass(frozen=True)
 class RunSettings:
-    """The run's own top-level keys (``RunSchema`` adds the shared trio and the groups): ``experiment`` (the
+    """The run's own top-level keys (``RunSchema`` adds the episode's settings and the groups): ``experiment`` (the
     name in every result row), ``episodes`` per cell, ``seed``, ``dofs`` (enabled-joint counts, one cell
     each; empty: ``plant.n_enabled``), ``arrangements`` (name -> control-point sites, one cell each; empty:
     ``robot.sites``), ``progress`` (the bar) and ``paper`` (which paper result to print ours beside)."""
@@ -194,16 +194,13 @@ CONTROLLER_KEYS = ("name", "label", "module")
 
 def controller_schema(spec) -> type:
     """The structured config of one registered controller (``kmfjax.control.registry.ControllerSpec``): its config
-    dataclass's fields less the shared ones (``sigma``, ``budget``, ``confirm``: top-level keys) and the
-    config groups (KMF's ``regression``), plus ``name``, ``label`` and ``module``. ``conf/controller/*.yaml``
+    dataclass's fields less the config groups (KMF's ``regression``), plus ``name``, ``label`` and ``module``. ``conf/controller/*.yaml``
     start from it (``defaults: [<name>_schema, _self_]``), so a key that controller does not have fails
     when Hydra composes the config."""
-    from kmfjax.control.registry import SHARED
-
     title = "".join(part.capitalize() for part in spec.name.split("_"))
     # ``name`` is left MISSING: every controller YAML sets it, so ``controller=<name>_schema`` (the schema chosen
     # as if it were a controller) is refused by the plan (``kmfjax.app.config.plan``) instead of running.
-    return _schema_of(spec.config, f"{title}ControllerSchema", drop=SHARED + tuple(spec.groups),
+    return _schema_of(spec.config, f"{title}ControllerSchema", drop=tuple(spec.groups),
                       extra=[("name", str, field(default=MISSING)), ("label", Optional[str], field(default=None)),
                              ("module", Optional[str], field(default=None))])
 
@@ -261,7 +258,7 @@ ScenarioSchema = _schema_of(ScenarioSettings, "ScenarioSchema")
 
 
 def _run_fields() -> list:
-    """``RunSchema``'s fields: ``RunSettings``'s with the shared trio (``SharedSettings``) after ``seed``, then
+    """``RunSchema``'s fields: ``RunSettings``'s with the episode's settings (``EpisodeSettings``) after ``seed``, then
     the groups. Each controller option brings its own schema (``controller_schema``); a controller of one's
     own may come without one (its keys are checked by ``kmfjax.app.config.plan`` against its config)."""
     own = _fields_of(RunSettings)
@@ -273,7 +270,7 @@ def _run_fields() -> list:
               ("task", TaskSchema, field(default_factory=TaskSchema)),
               ("engine", EngineSchema, field(default_factory=EngineSchema)),
               ("scenario", ScenarioSchema, field(default_factory=ScenarioSchema))]
-    return [*own[:at], *_fields_of(SharedSettings), *own[at:], *groups]
+    return [*own[:at], *_fields_of(EpisodeSettings), *own[at:], *groups]
 
 
 RunSchema = _make_schema("RunSchema", _run_fields(), "The composed config of a run (this module's docstring).")
