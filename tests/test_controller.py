@@ -69,7 +69,7 @@ def _rollout(config, dtype: str = "float32"):
             q, cs = carry
             miss = x
             obs = jnp.where(miss[:, None], jnp.nan, poses(q))
-            new, b, info = episode_step(ctrl, cs, obs, targets, None)
+            new, b, info = episode_step(ctrl, cs, obs, targets, None, EPISODE.budget)  # the budget is the episode's
             q = jnp.where(cs.status.phase == DONE, q, q + b)
             return (q, new), {"b": b, "phase": info["phase"], "done": new.status.phase == DONE, "steps": new.status.steps,
                               "memory": jnp.sum(new.memory.valid) if hasattr(new, "memory") else jnp.int32(0)}
@@ -141,6 +141,22 @@ def test_out_of_budget_stops_with_reason_budget():
     np.testing.assert_array_equal(np.asarray(cs.status.steps), EPISODE.budget)
     assert not np.asarray(cs.status.success).any() and np.all(np.asarray(cs.status.reason) == REASON_BUDGET)
     assert np.all(np.asarray(cs.status.phase) == DONE)
+
+
+def test_the_budget_is_the_episodes_kmf_alone_never_stops_for_it():
+    """KMF's step counts its steps but never ends on them: past the budget, and far from the target, it sends a
+    command; the episode's bookkeeping (``episode_step`` with the budget) ends that frame, with no command."""
+    import dataclasses
+
+    ctrl = registry.build(KMF, EPISODE)
+    cs = ctrl.init(jax.random.key(0), N, M, jnp.asarray(S_TRUE), jnp.zeros(2), False)
+    spent = dataclasses.replace(cs, status=dataclasses.replace(cs.status, steps=jnp.int32(EPISODE.budget + 5)))
+    far = poses(jnp.asarray([1.0, -1.0, 1.0]))
+    new, b, info = ctrl.step(spent, poses(jnp.zeros(M)), far, None)
+    assert int(new.status.phase) != DONE and int(new.status.reason) == REASON_NONE and np.abs(np.asarray(b)).max() > 0
+    new, b, info = episode_step(ctrl, spent, poses(jnp.zeros(M)), far, None, EPISODE.budget)
+    assert int(new.status.phase) == DONE and int(new.status.reason) == REASON_BUDGET and not np.asarray(b).any()
+    assert int(new.status.steps) == EPISODE.budget + 5 and int(info["phase"]) == DONE
 
 
 def test_a_missing_marker_is_a_hold_that_counts_against_the_budget():

@@ -118,8 +118,9 @@ def episode_step(controller: Controller, state, observation, targets, aux=None, 
 
     ``budget`` (the episode's): a frame that starts with ``status.steps >= budget`` and whose step does not say
     ``DONE`` ends the episode there for ``REASON_BUDGET``: the state is the one before the step with that
-    status (``held_status``), and no command is sent. So a controller of one's own need not count its budget; a
-    step that says ``DONE`` on such a frame (reached at the last step, a numerical failure) keeps its own.
+    status (``held_status``), no command is sent, and the trace row is the controller's idle row with phase ``DONE``.
+    So no controller counts its budget (none of the built-in ones does); a step that says ``DONE`` on such a frame
+    (reached at the last step, a numerical failure) keeps its own.
     """
     done = state.status.phase == DONE
     new, b, info = controller.step(state, observation, targets, aux)
@@ -128,15 +129,17 @@ def episode_step(controller: Controller, state, observation, targets, aux=None, 
     status = dataclasses.replace(new.status, phase=jnp.where(early, state.status.phase, new.status.phase).astype(jnp.int32),
                                  success=new.status.success & ~early, tracking=state.status.tracking)
     new = _with_status(new, status)
+    info = {k: v for k, v in info.items() if k != "done"}
+    idle = (controller.idle_info or default_idle_info)(info)
     if budget is not None:  # out of budget, and the step did not stop: the episode stops it
         over = (state.status.steps >= budget) & (new.status.phase != DONE)
         spent = _with_status(state, held_status(state.status, jnp.asarray(True))[0])
         new = jax.tree_util.tree_map(lambda s, nw: jnp.where(over, s, nw), spent, new)
-        info = {**info, "phase": jnp.where(over, DONE, info["phase"]).astype(jnp.int32)}
+        # The step's command is not sent: its row is an idle one (no decision's diagnostics), phase done.
+        info = {k: jnp.where(over, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}
+        info["phase"] = jnp.where(over, DONE, info["phase"]).astype(jnp.int32)
     new = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
     b = jnp.where(done | (new.status.phase == DONE), jnp.zeros_like(b), b)
-    info = {k: v for k, v in info.items() if k != "done"}
-    idle = (controller.idle_info or default_idle_info)(info)
     info = {k: jnp.where(done, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}
     info["phase"] = jnp.where(done, DONE, info["phase"]).astype(jnp.int32)
     info["done"] = new.status.phase == DONE

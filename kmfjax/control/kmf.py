@@ -19,7 +19,9 @@ produced, then decides the next command:
    point, ``dq_dist(observed displacement, predicted displacement) >
    discrepancy``, the next ``n_explore`` steps explore.
 3. **Termination.** Success when every point is within ``sigma`` of its
-   target; failure when ``budget`` commands (discovery excluded) were sent.
+   target. The budget is the episode's, not the controller's: the episode
+   (``kmfjax.control.bookkeeping.episode_step``) ends it when ``budget``
+   commands (discovery excluded: ``status.steps`` does not count it) were sent.
 4. **Discovery** (``discovery="probe"``): actuator ``j`` is moved by
    ``+probe`` and back by ``-probe``; point ``i`` is assigned actuator ``j``
    when its pose moved by more than ``probe_threshold`` (``S``, Eq. 17).
@@ -56,7 +58,7 @@ import jax
 import jax.numpy as jnp
 
 from kmfjax.dq import dq_dist, dq_rel
-from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_BUDGET, REASON_NONE,
+from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHASES, REASON_NONE,
                                     REASON_NUMERICAL, EpisodeSettings)
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.kmf_config import EXPLORE_MARGIN, KMFConfig
@@ -253,8 +255,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
         radius = jnp.where(judged, jnp.clip(radius * factor, config.trust_min, config.max_joint_step), radius)
     confirmation, reached, confirming, _ = confirm(state.confirmation, obs, targets, episode.sigma,
                                                    state.confirm_frames, seen & ~in_discovery, status.tracking)
-    out_of_budget = status.steps >= episode.budget
-    stop = ~in_discovery & (reached | out_of_budget)
+    stop = ~in_discovery & reached  # the budget is the episode's (bookkeeping.episode_step)
     # Holding while success is being confirmed, or on a frame with a point missing.
     pause_now = ~seen | confirming
 
@@ -280,11 +281,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     phase = jnp.where(probing, DISCOVERY, jnp.where(explore_now, EXPLORE, EXPLOIT))
     phase = jnp.where(stop, DONE, phase).astype(jnp.int32)
     sent = ~stop
-    reason = jnp.where(
-        stop & ~reached | numerical,
-        jnp.where(numerical, REASON_NUMERICAL, REASON_BUDGET),
-        REASON_NONE,
-    ).astype(jnp.int32)
+    reason = jnp.where(numerical, REASON_NUMERICAL, REASON_NONE).astype(jnp.int32)
     new = KMFState(
         status=Status(
             phase=phase,
@@ -317,10 +314,10 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
         key=key,
     )
     # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
-    # (discovery steps apart), keep the last command pending; out of budget, stop there.
-    held, hold_stop = held_status(status, out_of_budget, in_discovery)
+    # (discovery steps apart), keep the last command pending.
+    held, _ = held_status(status, in_discovery=in_discovery)
     held = dataclasses.replace(state, status=held, confirmation=confirmation, key=key)
-    new, b, shown = pause(pause_now, held, new, b, hold_stop)
+    new, b, shown = pause(pause_now, held, new, b)
     zeros = jnp.zeros((n,), dtype)
     live = ~pause_now
     info = {"phase": shown, "dist": dist,
