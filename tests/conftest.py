@@ -178,7 +178,7 @@ _FIRST = ("test_baselines", "test_sharding", "test_experiment", "test_cli", "tes
 UNIT_MODULES = frozenset({
     "test_dq_oracle", "test_dq_paper", "test_dq_jacobian", "test_command_regression", "test_memory",
     "test_termination", "test_tracker", "test_validation", "test_stats",
-    "test_compare_table", "test_compile_time", "test_layers", "test_doc_paths", "test_stages",
+    "test_compare_table", "test_compile_time", "test_layers", "test_doc_paths", "test_stages", "test_strict_json",
 })
 
 

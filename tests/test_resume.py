@@ -111,6 +111,25 @@ def test_finished_run_is_not_run_again_and_another_config_is_refused(uninterrupt
     assert experiment.run(compose([*OVERRIDES, "progress=true", "engine.devices=0"]), d) == summary
 
 
+def test_every_json_file_a_run_writes_parses_strictly(uninterrupted, tmp_path):
+    """``summary.json`` and ``manifest.json`` (and any other JSON the run leaves) have no bare NaN; the summary
+    ``kmfjax.run`` returns is the one in the file."""
+    from test_strict_json import _strict
+
+    d, summary = uninterrupted
+    files = sorted(d.rglob("*.json"))
+    assert {f.name for f in files} >= {"summary.json", "manifest.json"}
+    for f in files:
+        _strict(f.read_text())
+    assert _strict((d / "summary.json").read_text()) == summary
+    # A run with no success (sigma out of reach; sigma is data, so no new program): its medians are null.
+    none = tmp_path / "none"
+    got = experiment.run(compose([*OVERRIDES, "episodes=4", "sigma=1e-9"]), none)
+    text = (none / "summary.json").read_text()
+    assert got["successes"] == 0 and None in got.values() and "NaN" not in text
+    assert _strict(text) == got
+
+
 def test_a_key_added_later_leaves_the_fingerprint_of_runs_without_it():
     """A run folder stored before ``plant.module`` existed still resumes: the key is left out while null."""
     from kmfjax.app.store.run_store import fingerprint_config

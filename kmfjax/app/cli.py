@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import datetime
-import json
 import logging
 import os
 import re
@@ -29,6 +28,7 @@ from omegaconf.errors import OmegaConfBaseException
 from kmfjax.app import experiment
 from kmfjax.app import gpu_slots
 from kmfjax.app.store import run_log
+from kmfjax.app.store import strict_json
 from kmfjax.app.config import schema
 from kmfjax._compat import filter_config_groups, hydra_command_overrides
 from kmfjax.app.store.job_status import ERROR_FILE
@@ -117,7 +117,7 @@ def _record_failure(out: Path, e: Exception, quiet: bool = False) -> None:
             "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
     try:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / ERROR_FILE, lambda f: f.write_text(json.dumps(body, indent=1)))
+        atomic_write(out / ERROR_FILE, lambda f: f.write_text(strict_json.dumps(body, indent=1)))
     except OSError as err:
         log.warning("could not write %s: %s", out / ERROR_FILE, err)
     if not quiet:

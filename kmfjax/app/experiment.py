@@ -53,6 +53,7 @@ from kmfjax.engine import compile_time
 from kmfjax.engine import program_store
 from kmfjax.app.store import report
 from kmfjax.app.store import run_log
+from kmfjax.app.store import strict_json
 from kmfjax.app.cells import EPISODE_COLUMNS, CellInputs, cell_inputs, cell_tasks, run_chunk
 from kmfjax.engine.jax_settings import arithmetic, use_compilation_cache
 from kmfjax.app.config.plan import Cell, Plan, TaskSettings, plan
@@ -230,7 +231,7 @@ def _run(p: Plan, out: Path, on_start, t0: float) -> dict:
     summary["chunks"] = {"total": len(store.plan), "computed": computed, "from_earlier_attempts": len(store.plan) - computed}
     if p.paper is not None:
         summary.update(report.paper_comparisons(p.paper, ep))
-    atomic_write(out / "summary.json", lambda f: f.write_text(json.dumps(summary, indent=2)))
+    atomic_write(out / "summary.json", lambda f: f.write_text(strict_json.dumps(summary, indent=2)))
     store.finish()
     log.info("%s", report.paragraph(summary))
-    return summary
+    return strict_json.finite(summary)  # what summary.json holds (a NaN is null there, None here)

@@ -44,6 +44,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from kmfjax.app.store import strict_json
+
 __all__ = ["Chunk", "RunStore", "atomic_write", "file_sha256", "fingerprint_config", "is_complete", "run_lock", "RunLocked",
            "IGNORED_KEYS", "NULL_UNLESS_SET", "SUMMARY", "EPISODES", "LOCK"]
 
@@ -101,7 +103,7 @@ def run_lock(run_dir):
             raise RunLocked(f"{run_dir} is being written by process {holder.get('pid')} on "
                             f"{holder.get('host')!r} ({path}); wait for it, or delete {LOCK} if no run is going on")
         with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(me))
+            f.write(strict_json.dumps(me))
         try:
             yield
         finally:
@@ -249,7 +251,7 @@ class RunStore:
 
     def _save(self) -> None:
         body = {**self._header, "attempts": self.attempt, "complete": self.complete, "chunks": self.records}
-        atomic_write(self.path, lambda f: f.write_text(json.dumps(body, indent=1)))
+        atomic_write(self.path, lambda f: f.write_text(strict_json.dumps(body, indent=1)))
 
     def write(self, chunk: Chunk, episodes: pd.DataFrame, steps: pd.DataFrame | None, wall_s: float) -> None:
         """Store one finished chunk: its files (steps first), then its record."""
