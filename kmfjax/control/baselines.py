@@ -221,7 +221,7 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian, s
         key=state.key,
     )
     # A hold (a point missing, or confirming success): learn nothing, count the step.
-    held, _ = held_status(status)  # the budget is the episode's (episode_step): a hold never stops here
+    held = held_status(status)  # the budget is the episode's (episode_step): a hold never stops here
     held = dataclasses.replace(state, status=held, confirmation=confirmation)
     new, b, shown = pause(~seen | confirming, held, new, b)
     return new, b, {"phase": shown, "dist": dist}

@@ -15,8 +15,9 @@ engine (``kmfjax.engine.rollout``) and by the online loop (``kmfjax.online``):
   success from a controller of one's own that stops anyway (that step's command is lost; the
   episode goes on).
 - ``held_status`` and ``pause``: the rule of a held frame (a point missing, or success being confirmed),
-  the same for every controller: no command, nothing learnt, the step counted against the budget, and out
-  of budget the episode stops there. A controller says when it holds; these write what holding means.
+  the same for every controller: no command, nothing learnt, the step counted against the budget (the
+  episode's budget stop, in ``episode_step``, ends it there). A controller says when it holds; these
+  write what holding means.
 - ``episode_step(controller, state, observation, targets, aux)``: the controller's ``step``, then the
   bookkeeping: the step that says ``DONE`` sends no command, and from then on the state never changes
   and every command is zero (the plant holds its last command; a dynamic plant's servos go on settling), and the step's trace row is
@@ -69,34 +70,30 @@ def start_tracking(state):
     return state._replace(status=status)
 
 
-def held_status(status: Status, out_of_budget=None, in_discovery=None) -> tuple[Status, jax.Array]:
-    """``(status, stop)`` of a held frame: the step is counted against the budget (a discovery step, with
-    ``in_discovery``, is counted as one instead and never stops); out of budget (``stop``) the episode is
-    ``DONE`` for ``REASON_BUDGET``. A controller that leaves the budget to the episode (``episode_step``'s
-    ``budget``) gives no ``out_of_budget``."""
-    if out_of_budget is None:
-        out_of_budget = jnp.asarray(False)
-    stop = out_of_budget if in_discovery is None else out_of_budget & ~in_discovery
-    counted = ~stop if in_discovery is None else ~stop & ~in_discovery
-    status = dataclasses.replace(
+def held_status(status: Status, in_discovery=None) -> Status:
+    """The status after a held frame: the step is counted against the budget (a discovery step, with
+    ``in_discovery``, is counted as one instead). A hold never ends the episode: the budget is the
+    episode's (``episode_step``)."""
+    counted = jnp.asarray(True) if in_discovery is None else ~in_discovery
+    return dataclasses.replace(
         status,
-        phase=jnp.where(stop, DONE, status.phase).astype(jnp.int32),
         steps=status.steps + counted.astype(jnp.int32),
         discovery_steps=(status.discovery_steps if in_discovery is None
                          else status.discovery_steps + in_discovery.astype(jnp.int32)),
-        reason=jnp.where(stop, REASON_BUDGET, status.reason).astype(jnp.int32),
     )
-    return status, stop
 
 
-def pause(paused, held, new, b, stop=None):
+def _out_of_budget(status: Status) -> Status:
+    """The status of a frame the episode ends at its budget: ``DONE`` for ``REASON_BUDGET``, nothing counted."""
+    return dataclasses.replace(status, phase=jnp.asarray(DONE, jnp.int32), reason=jnp.asarray(REASON_BUDGET, jnp.int32))
+
+
+def pause(paused, held, new, b):
     """``(state, b, phase)``: where ``paused``, the ``held`` state (``held_status``'s) and no command, else ``new``
-    and ``b``; ``phase`` is what the trace shows: ``HOLD`` on a held frame that did not stop (``stop``, the
-    held frame's own stop from ``held_status``; ``None``: a hold never stops)."""
+    and ``b``; ``phase`` is what the trace shows: ``HOLD`` on a held frame."""
     state = jax.tree_util.tree_map(lambda h, nw: jnp.where(paused, h, nw), held, new)
     b = jnp.where(paused, jnp.zeros_like(b), b)
-    shown = paused if stop is None else paused & ~stop
-    return state, b, jnp.where(shown, HOLD, state.status.phase).astype(jnp.int32)
+    return state, b, jnp.where(paused, HOLD, state.status.phase).astype(jnp.int32)
 
 
 def default_idle_info(info: dict) -> dict:
@@ -118,7 +115,7 @@ def episode_step(controller: Controller, state, observation, targets, aux=None, 
 
     ``budget`` (the episode's): a frame that starts with ``status.steps >= budget`` and whose step does not say
     ``DONE`` ends the episode there for ``REASON_BUDGET``: the state is the one before the step with that
-    status (``held_status``), no command is sent, and the trace row is the controller's idle row with phase ``DONE``.
+    status (``DONE`` for ``REASON_BUDGET``), no command is sent, and the trace row is the controller's idle row with phase ``DONE``.
     So no controller counts its budget (none of the built-in ones does); a step that says ``DONE`` on such a frame
     (reached at the last step, a numerical failure) keeps its own.
     """
@@ -133,7 +130,7 @@ def episode_step(controller: Controller, state, observation, targets, aux=None, 
     idle = (controller.idle_info or default_idle_info)(info)
     if budget is not None:  # out of budget, and the step did not stop: the episode stops it
         over = (state.status.steps >= budget) & (new.status.phase != DONE)
-        spent = _with_status(state, held_status(state.status, jnp.asarray(True))[0])
+        spent = _with_status(state, _out_of_budget(state.status))
         new = jax.tree_util.tree_map(lambda s, nw: jnp.where(over, s, nw), spent, new)
         # The step's command is not sent: its row is an idle one (no decision's diagnostics), phase done.
         info = {k: jnp.where(over, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}

@@ -315,7 +315,7 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     )
     # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
     # (discovery steps apart), keep the last command pending.
-    held, _ = held_status(status, in_discovery=in_discovery)
+    held = held_status(status, in_discovery=in_discovery)
     held = dataclasses.replace(state, status=held, confirmation=confirmation, key=key)
     new, b, shown = pause(pause_now, held, new, b)
     zeros = jnp.zeros((n,), dtype)
