@@ -95,7 +95,9 @@ def test_three_point_random_targets_and_engine_properties(three):
             assert np.all(tr["b"][e, first:] == 0)
     # Same key, same result, whatever the batch: episodes 8..15 run alone in one chunk.
     sub = jax.tree_util.tree_map(lambda x: x[8:16], tasks)
-    again = run_episodes(plant, sub, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True), first_index=8)
+    with program_store.using(None):  # the program above, from this process's cache (the store would compile its own)
+        again = run_episodes(plant, sub, CFG, key, S=S, engine=EngineConfig(chunk_size=8, trace=True), first_index=8)
+    assert fn._cache_size() - before <= 1
     for name in ("success", "steps", "explore_steps", "reason"):
         np.testing.assert_array_equal(again[name], res[name][8:16])
     np.testing.assert_allclose(again["final_dist"], res["final_dist"][8:16], atol=1e-6)

@@ -58,7 +58,7 @@ def _np_value(d, Q, w):
 
 @pytest.fixture(scope="module")
 def oracle():
-    d, Q, w_true = _problems(0, 200)
+    d, Q, w_true = _problems(0, 100)  # SciPy's SLSQP, twice each: about 0.4 s a problem
     ref = [slsqp_dqreg(d[i], Q[i], CFG.w_min, CFG.w_max, starts=(None, 0.5 * w_true[i])) for i in range(len(d))]
     return d, Q, w_true, np.array([r[1] for r in ref])
 
