@@ -37,6 +37,7 @@ import jax.numpy as jnp
 
 from kmfjax.control.episode import DONE, EXPLOIT, EXPLORE, REASON_NONE, REASON_NUMERICAL, EpisodeSettings, check_step_size
 from kmfjax.dq import dq_dist, dq_twist
+from kmfjax.control import in_flight
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.registry import Controller, register
 from kmfjax.control.stepping import intermediate_target
@@ -73,15 +74,24 @@ class BroydenConfig(_StepConfig):
 
     ``probe``: finite-difference step per actuator (rad); ``damping``: the
     damped pseudo-inverse's lambda; ``max_joint_step``: the clip on each joint
-    increment (rad).
+    increment (rad). ``latency``: the tracker's latency Broyden compensates, in
+    control steps, as KMF's ``controller.latency`` does (0: none; static): each
+    secant update pairs the frames' twist with the commands that made it (the
+    probes too: their columns are the secant update of a zero column), and a
+    step aims from the pose seen less what ``J`` predicts of the commands
+    still in flight.
     """
 
     probe: float = 0.05
+    latency: int = 0
 
     def __post_init__(self):
         super().__post_init__()
         if not self.probe > 0:
             raise ValueError(f"controller.probe must be > 0, got {self.probe}")
+        if int(self.latency) < 0:
+            raise ValueError(f"controller.latency (the tracker latency compensated, control steps) must be >= 0, "
+                             f"got {self.latency}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +116,8 @@ class BaselineState:
     noise_floor: jax.Array
     confirm_frames: jax.Array
     key: jax.Array
+    sent: jax.Array | None = None  # Broyden with latency d: the last d + 1 commands, newest first (as KMF's)
+    pending: jax.Array | None = None  # and the commands shown since the last frame it learnt from
 
 
 #: The world-frame twist from one pose to another (``kmfjax.dq.dq_twist``): the baselines' task error.
@@ -134,7 +146,12 @@ def init(config, key, n_points: int, n_actuators: int, S, dtype=jnp.float32, tra
         noise_floor=noise_floor,
         confirm_frames=confirm_frames,
         key=key,
+        **dict(zip(("sent", "pending"), in_flight.init(_latency(config), m, dtype))),
     )
+
+
+def _latency(config) -> int:
+    return int(getattr(config, "latency", 0))
 
 
 def _dls_step(J, e, damping, max_step):
@@ -153,6 +170,15 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
     dtype = state.S.dtype
     J = state.J
     y = twist(state.last_pose, obs).reshape(-1)
+    d = _latency(config)
+    if d:  # the commands this frame is the first to show; every one of them a secant update
+        s = in_flight.shown(state.sent, state.pending)
+        ss = jnp.dot(s, s)
+        J = jnp.where(ss > 1e-12, J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12), J)
+        j = jnp.clip(state.probe_index, 0, m - 1)
+        probing = state.probe_index < m
+        b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
+        return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
     s = state.last_b
     was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.status.phase == EXPLORE)
     j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
@@ -188,8 +214,13 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian, s
                                                    state.confirm_frames, seen & ~probing, status.tracking)
     numerical = ~jnp.all(jnp.isfinite(J))
 
-    inter = intermediate_target(obs, targets, config.step_size, dist)
+    d = _latency(config)
+    # With latency: aim d + 1 steps' worth from the pose seen, of which the commands in flight (sent, not yet
+    # seen) will make what J predicts for them (a Smith predictor on the twist); the clip bounds the new command.
+    inter = intermediate_target(obs, targets, config.step_size * (d + 1) if d else config.step_size, dist)
     e = twist(obs, inter).reshape(-1)
+    if d:
+        e = e - jacobian(J) @ in_flight.in_flight(state.sent)
     b_move = _dls_step(jacobian(J), e, config.damping, config.max_joint_step) * active
     b = jnp.where(probing, b_probe, b_move)
     numerical = numerical | ~jnp.all(jnp.isfinite(b))
@@ -219,11 +250,17 @@ def _step(config, state: BaselineState, observation, targets, learn, jacobian, s
         noise_floor=state.noise_floor,
         confirm_frames=state.confirm_frames,
         key=state.key,
+        sent=state.sent,
+        pending=state.pending,
     )
     # A hold (a point missing, or confirming success): learn nothing, count the step.
     held = held_status(status)  # the budget is the episode's (episode_step): a hold never stops here
     held = dataclasses.replace(state, status=held, confirmation=confirmation)
-    new, b, shown = pause(~seen | confirming, held, new, b)
+    paused = ~seen | confirming
+    new, b, shown = pause(paused, held, new, b)
+    if d:  # time passes on a held frame too
+        new = dataclasses.replace(new, **dict(zip(("sent", "pending"), in_flight.advance(state.sent, state.pending, b,
+                                                                                          ~paused))))
     return new, b, {"phase": shown, "dist": dist}
 
 

@@ -62,6 +62,7 @@ from kmfjax.control.episode import (DISCOVERY, DONE, EXPLOIT, EXPLORE, HOLD, PHA
                                     REASON_NUMERICAL, EpisodeSettings)
 from kmfjax.control.bookkeeping import Status, held_status, init_status, pause
 from kmfjax.control.kmf_config import EXPLORE_MARGIN, KMFConfig
+from kmfjax.control import in_flight
 from kmfjax.control.kmf_proposal import exploit_proposal
 from kmfjax.control.memory import Memory, init_memory, push
 from kmfjax.control.registry import Controller, register
@@ -80,6 +81,7 @@ class KMFState:
     ``last_b (m,)``, the poses before it ``last_pose (n, 8)``, whether one was sent (``has_last``),
     whether it was an exploitation step and its predicted displacements ``predicted (n, 8)``, the
     targets it aimed at ``last_aim (n, 8)`` (a tracking episode's trust region judges the step on them); ``key``.
+    With ``config.latency = d > 0``: ``sent`` and ``pending`` (``kmfjax.control.in_flight``); ``None`` without.
     """
 
     status: Status
@@ -103,6 +105,8 @@ class KMFState:
     noise_floor: jax.Array
     confirm_frames: jax.Array
     key: jax.Array
+    sent: jax.Array | None = None
+    pending: jax.Array | None = None
 
 
 
@@ -159,6 +163,7 @@ def init(config: KMFConfig, key: jax.Array, n_points: int, n_actuators: int, S=N
         last_total=jnp.asarray(jnp.inf, dtype),
         last_aim=jnp.zeros((n, 8), dtype).at[:, 0].set(1.0),
         key=key,
+        **dict(zip(("sent", "pending"), in_flight.init(int(config.latency), m, dtype))),
     )
 
 
@@ -212,10 +217,13 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     targets = targets.astype(dtype)
     status = state.status
 
-    # 1. Record what the last command did.
+    # 1. Record what the last command did (with latency: the commands this frame is the first to show).
     disp = dq_rel(state.last_pose, obs)
-    memory = push(state.memory, state.last_pose, disp, state.last_b, write=state.has_last & seen,
-                  stamp=status.steps, source=state.last_phase)
+    d = int(config.latency)
+    made = in_flight.shown(state.sent, state.pending) if d else state.last_b
+    write = seen & jnp.any(made != 0) if d else state.has_last & seen
+    memory = push(state.memory, state.last_pose, disp, made, write=write, stamp=status.steps,
+                  source=state.last_phase)
 
     # Discovery bookkeeping: after a +probe on actuator j, see which points moved.
     in_discovery = status.phase == DISCOVERY
@@ -229,6 +237,8 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     # 2. Discrepancy after an exploitation step.
     err = dq_dist(disp, state.predicted)
     judged = state.last_exploit & state.has_last
+    if d:  # the frame shows an older command than the last: no step is judged on it
+        judged = jnp.asarray(False)
     threshold = _surprise_threshold(config, state)
     surprised = judged & jnp.any(err > threshold)
     n_re = exploration_steps(config, state.S) if config.n_reexplore is None else config.n_reexplore
@@ -270,7 +280,9 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
     # A moving target asks for millimetres at every frame, not for sigma once: the tracking episode's own dither.
     amplitude = jnp.where(status.tracking, config.track_dither, config.dither)
     dither = jax.random.uniform(k_dither, (m,), dtype, -amplitude, amplitude) * active
-    b_exploit, predicted, residual, gain, nb = exploit_proposal(config, st, obs, targets, dither)
+    # With latency the step aims from where the commands in flight (sent, not yet seen) will take the robot.
+    b_exploit, predicted, residual, gain, nb = exploit_proposal(config, st, obs, targets, dither,
+                                                                in_flight.in_flight(state.sent) if d else None)
     explore_now = ~probing & (explore_left > 0)
     exploit_now = ~probing & ~explore_now
     b = jnp.where(probing, b_probe, jnp.where(explore_now, b_explore, b_exploit))
@@ -312,12 +324,17 @@ def step(config: KMFConfig, state: KMFState, observation: jax.Array, targets: ja
         noise_floor=state.noise_floor,
         confirm_frames=state.confirm_frames,
         key=key,
+        sent=state.sent,
+        pending=state.pending,
     )
     # A hold (a point missing, or confirming success): b = 0, record nothing, count the step
     # (discovery steps apart), keep the last command pending.
     held = held_status(status, in_discovery=in_discovery)
     held = dataclasses.replace(state, status=held, confirmation=confirmation, key=key)
     new, b, shown = pause(pause_now, held, new, b)
+    if d:  # time passes on a held frame too
+        new = dataclasses.replace(new, **dict(zip(("sent", "pending"),
+                                                  in_flight.advance(state.sent, state.pending, b, seen & ~pause_now))))
     zeros = jnp.zeros((n,), dtype)
     live = ~pause_now
     info = {"phase": shown, "dist": dist,

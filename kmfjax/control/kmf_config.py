@@ -80,6 +80,13 @@ class KMFConfig:
       probe, probe_threshold: that probe's amplitude (rad) and threshold.
       regression: the regression solver's settings (``RegressionConfig``, the ``regression``
         config group).
+      latency: the tracker's latency KMF compensates, in control steps (0: none; static, one program per
+        value): a frame shows the pose of ``latency`` steps ago, so KMF pairs each displacement it records
+        with the commands that made it (those sent ``latency + 1`` steps before, summed over a lost frame),
+        and aims an exploitation step from the pose the commands still in flight (sent, not yet seen) will
+        reach, as its neighbours predict it (a Smith predictor). The discrepancy test and the trust region's
+        judgement, which compare a step with its result, are off with it. Needs ``discovery="oracle"`` and
+        ``weights="least_norm"``. Set it to the tracker's ``engine.latency`` (docs/real-conditions.md).
     """
 
     k: int = 16
@@ -111,6 +118,7 @@ class KMFConfig:
     trust_grow: float = 1.5
     trust_min: float = 0.01
     trust_margin: float = 2.0
+    latency: int = 0
 
     def __post_init__(self):
         def bad(key, msg):
@@ -159,3 +167,11 @@ class KMFConfig:
             bad("trust_min", f"must be in (0, controller.max_joint_step = {self.max_joint_step}], got {self.trust_min}")
         if not self.trust_margin >= 0:
             bad("trust_margin", f"must be >= 0, got {self.trust_margin}")
+        if int(self.latency) < 0:
+            bad("latency", f"(the tracker latency compensated, control steps) must be >= 0, got {self.latency}")
+        if int(self.latency) and self.weights != "least_norm":
+            bad("latency", f"compensation predicts with the least-norm regression: it needs controller.weights="
+                           f"'least_norm', got {self.weights!r}")
+        if int(self.latency) and self.discovery != "oracle":
+            bad("latency", f"compensation needs controller.discovery='oracle' (probes judge their result at once), "
+                           f"got {self.discovery!r}")

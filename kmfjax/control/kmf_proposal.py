@@ -12,11 +12,20 @@ from kmfjax.control.kmf_config import KMFConfig
 from kmfjax.control.memory import nearest, nearest_fused
 from kmfjax.control.regression import command_lift, displacement_features, dqreg, dqreg_command, dqreg_fused, robust_weights
 from kmfjax.control.stepping import intermediate_target
-from kmfjax.dq import dq_dist, dq_rel, dqlc, sclerp, sclerp_decoupled
+from kmfjax.dq import dq_dist, dq_from_pose, dq_rel, dq_translation, dqlc, qmul, sclerp, sclerp_decoupled
 
 __all__ = ["exploit_proposal"]
 
-def exploit_proposal(config: KMFConfig, state, obs: jax.Array, targets: jax.Array, dither: jax.Array):
+
+def _moved(p: jax.Array, disp: jax.Array) -> jax.Array:
+    """The poses ``(n, 8)`` that ``p`` reaches by the displacements ``disp`` (``dq_rel``'s: the relative rotation and
+    the world-frame translation), so that ``dq_rel(p, _moved(p, disp))`` is ``disp``."""
+    r = qmul(p[..., :4], disp[..., :4])
+    return dq_from_pose(dq_translation(p) + dq_translation(disp), r)
+
+
+def exploit_proposal(config: KMFConfig, state, obs: jax.Array, targets: jax.Array, dither: jax.Array,
+                     inflight=None):
     """Proposal of an exploitation step from ``state`` (a ``kmfjax.control.kmf.KMFState``, its memory and
     assignment as updated by this frame): ``(b (m,), predicted (n, 8), residual, gain (n,), idx (k,))``
     (``idx``: the memory slots of the neighbours, of the last point where each point has its own).
@@ -26,7 +35,11 @@ def exploit_proposal(config: KMFConfig, state, obs: jax.Array, targets: jax.Arra
     and the observation adds ``s``).
 
     ``dither (m,)`` is added to the command (fused: with its least-norm weights, so that the prediction is
-    that of the command sent)."""
+    that of the command sent).
+
+    ``inflight (m,)`` (the least-norm regression only): the commands sent that ``obs`` does not show yet (a late
+    tracker, ``config.latency``). The step then aims from where they will take the robot, as the neighbours
+    predict it (``dqlc`` of their least-norm weights for ``inflight``: a Smith predictor), not from ``obs``."""
     n = obs.shape[0]
     mem = state.memory
     # The intermediate target: along the screw (kmfjax's sclerp), or DQ Robotics' decoupled reading
@@ -45,6 +58,10 @@ def exploit_proposal(config: KMFConfig, state, obs: jax.Array, targets: jax.Arra
             F = jnp.swapaxes(displacement_features(psi), 0, 1).reshape(psi.shape[1], -1)  # (k, 6 n)
             omega = robust_weights(F, A, mask.astype(A.dtype), config.lift_ridge)
         W = command_lift(A, mask, config.lift_ridge, omega) * S[-1][None, :]
+        if inflight is not None:  # aim from the pose the commands in flight will reach
+            now = _moved(obs, dqlc(psi, jnp.broadcast_to(W @ inflight, (n, W.shape[0]))))
+            inter = intermediate_target(now, targets, config.step_size, dq_dist(now, targets), interpolate)
+            desired = dq_rel(now, inter)
         if config.weights == "least_norm":
             b, w, res = dqreg_command(desired, psi, A, reg, bound=state.radius, ridge=config.lift_ridge,
                                       mask=mask, act_mask=S[-1], neighbour_weights=omega)

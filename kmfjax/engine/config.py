@@ -65,7 +65,14 @@ class EngineConfig:
     (static: one program per value; 0: the smallest of ``LATENCY_SLOTS`` above ``latency``, and none at
     all without latency, today's program); set it to share one program between latencies across
     buckets (a sweep ``latency=0,2,5`` with ``latency_slots=8``). Only what the controller sees is late:
-    success is judged on the true poses.
+    success is judged on the true poses. ``wait``: the look-then-move tracker model, shared by every
+    controller: after each command the episode holds for this many control steps (no command, counted
+    against the budget, phase ``HOLD`` in the traces), and the controller then decides on the mean of the
+    frames taken after the command (``kmfjax.engine.stages.look``): with ``wait = latency`` every decision
+    sees the pose its last command produced, and each step more averages one more frame of tracker noise.
+    For a robot at rest once commanded (the kinematic and quasi-static plants), not for a tracking task;
+    data (0: no wait; the stage is compiled with every latency buffer, so a program with latency serves every
+    wait), and without latency a wait of 0 compiles today's program.
     """
 
     chunk_size: int = 256
@@ -84,6 +91,7 @@ class EngineConfig:
     early_exit: bool = True
     latency: int = 0
     latency_slots: int = 0
+    wait: int = 0
 
     def __post_init__(self):
         check_choices(self, "engine")
@@ -102,6 +110,8 @@ class EngineConfig:
         if int(self.latency_slots) < 0 or (self.latency_slots and int(self.latency_slots) <= int(self.latency)):
             raise ValueError(f"engine.latency_slots must be 0 (from the latency) or more than engine.latency "
                              f"({self.latency}) frames, got {self.latency_slots}")
+        if int(self.wait) < 0:
+            raise ValueError(f"engine.wait must be >= 0 (control steps held after each command), got {self.wait}")
 
 
 #: The frame buffers a latency is compiled for (``EngineConfig.latency_slots`` 0): the first larger than the latency.

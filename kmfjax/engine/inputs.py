@@ -12,7 +12,7 @@ import numpy as np
 from kmfjax.control.registry import Aux
 from kmfjax.sim.plant import Plant
 
-__all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux", "episode_devices"]
+__all__ = ["oracle_assignment", "stack_plants", "check_targets", "model_aux", "episode_devices", "check_latency"]
 
 
 def oracle_assignment(robot, plant: Plant) -> np.ndarray:
@@ -90,3 +90,11 @@ def episode_devices(devices: int) -> list:
     if D > len(local):
         raise ValueError(f"engine.devices={devices}: only {len(local)} local device(s) ({local[0].platform})")
     return local[:D]
+
+
+def check_latency(latency: int, confirm: int) -> None:
+    """Refuse a ``confirm`` (``EpisodeSettings``) below the tracker's ``latency`` (``EngineConfig``), in one line:
+    success is confirmed on held frames, and the last of them must show the robot after its last command."""
+    if int(latency) > int(confirm):
+        raise ValueError(f"confirm ({confirm}) must be at least engine.latency ({latency}): success is confirmed on "
+                         "held frames, and the last of them must show the robot after its last command")

@@ -1,31 +1,18 @@
 """The batched episode engine: a loop over steps (``kmfjax.engine.loop``), ``vmap`` over episodes.
 
-``run_episodes`` runs one controller configuration on a batch of tasks:
-
-- each episode is ``reset`` -> ``scan`` of ``[observe -> controller.step ->
-  actuate]`` for a fixed number of iterations (``budget`` + the controller's
-  ``extra_steps`` + 1, so the last command's result is still judged; on a
-  dynamic plant ``SETTLE_STEPS`` more); on the kinematic and quasi-static plants
-  the scan opens with one more iteration that only actuates by zero from an
-  unobserved start (``plant.unobserved``), so that the start pose comes from the
-  loop's own kinematics (or settle) and the program holds MJX's kinematics (the
-  settle's physics step) once; every step goes through
-  ``kmfjax.control.bookkeeping.episode_step``, so once the state's phase is
-  ``DONE`` the engine freezes the controller state and sends zero commands
-  (the step that says ``DONE`` sends none either); a kinematic plant is then
-  no longer advanced, while a dynamic plant keeps stepping to the end of the
-  scan, its servos settling on the last command, and success is judged on the
-  settled pose (a plant that failed stops the episode where it is);
-- episodes are ``vmap``-ed and the whole chunk is ``jit``-compiled once per
-  (configuration, plant, chunk size): large batches run in chunks of
-  ``chunk_size`` (the last one padded), so memory stays bounded and nothing
-  recompiles between chunks; with ``EngineConfig.devices`` each chunk is
-  split over several local devices;
-- episode ``i`` uses the key ``fold_in(key, i)``, so its result does not
-  depend on the batch or chunk it runs in.
-
-The controller sees only ``plant.observe`` (poses); joint positions are read
-by the engine for traces only.
+``run_episodes`` runs one controller configuration on a batch of tasks. Each episode is ``reset`` ->
+``scan`` of ``[observe -> controller.step -> actuate]`` for ``budget`` + the controller's ``extra_steps``
++ 1 iterations (so the last command's result is still judged; on a dynamic plant ``SETTLE_STEPS`` more).
+On the kinematic and quasi-static plants the scan opens with one more iteration that only actuates by
+zero from an unobserved start (``plant.unobserved``), so that the program holds MJX's kinematics (the
+settle's physics step) once. Every step goes through ``kmfjax.control.bookkeeping.episode_step``: once
+the phase is ``DONE`` the controller state is frozen and the commands are zero (a kinematic plant is no
+longer advanced; a dynamic plant's servos settle on the last command to the end of the scan, and
+success is judged on the settled pose). The step's stages are ``kmfjax.engine.stages``. Episodes are
+``vmap``-ed and each chunk is ``jit``-compiled once per (configuration, plant, chunk size; the last chunk
+padded), split over several local devices with ``EngineConfig.devices``; episode ``i`` uses the key
+``fold_in(key, i)``, so its result does not depend on the batch or chunk it runs in. The controller sees
+only ``plant.observe`` (poses); joint positions are read for traces only.
 """
 
 from __future__ import annotations
@@ -44,8 +31,8 @@ from kmfjax.engine.jax_settings import matmul_precision
 from kmfjax.dq import dq_dist
 from kmfjax.control.episode import DONE, EpisodeSettings
 from kmfjax.sim.plant import Plant, actuate, joint_positions, observe, reset, unobserved
-from kmfjax.control.bookkeeping import episode_step, start_tracking
-from kmfjax.engine.inputs import check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
+from kmfjax.control.bookkeeping import default_idle_info, episode_step, start_tracking
+from kmfjax.engine.inputs import check_latency, check_targets, episode_devices, model_aux, oracle_assignment, stack_plants  # noqa: F401  (part of this module's API)
 from kmfjax.control.registry import build, needs_model, needs_S, spec_of
 from kmfjax.engine.traced import numbers, with_numbers
 from kmfjax.engine.tracking import check_paths, tracking_errors
@@ -60,7 +47,7 @@ __all__ = ["EngineConfig", "run_episodes", "episode_fn", "compiled_chunk", "prog
 
 
 def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: bool = True, axis_name=None,
-               delay_slots: int = 0):
+               delay_slots: int = 0, wait: bool = False):
     """``(plant, task, key, S, model, extra) -> results`` for one episode (pure; vmap it).
 
     ``config``: a registered controller's settings (``kmfjax.control.registry``); the engine uses only its
@@ -86,6 +73,8 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
     loop ends when all of them have finished without being batched itself (``kmfjax.engine.loop``).
     ``delay_slots``: the tracker frames the episode keeps (``kmfjax.engine.config.latency_slots``); with them the
     controller sees the frame ``extra["latency"]`` steps old (``stages.delayed``); 0: no buffer.
+    ``wait``: the look-then-move stage (``EngineConfig.wait``, ``stages.wait_frame``; compiled with every latency
+    buffer, where a wait of 0 is the episode without it).
     """
     static, static_episode = config, episode
 
@@ -106,7 +95,10 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
         ps = unobserved(plant, task.start_q) if lead else reset(plant, task.start_q)
         nkey = jax.random.fold_in(key, 0x7E4)  # tracker noise; the controller keeps ``key``
         dkey = jax.random.fold_in(key, 0xD0)  # dropouts
-        cs = ctrl.init(key, n, m, S, extra["noise"], plant.settles)
+        # A late tracker shows the robot moving for `latency` frames after it stopped, as servos that settle
+        # do: every controller then confirms success on held frames that must all be inside (the shared rule).
+        settles = (plant.settles | (extra["latency"] > 0)) if delay_slots else plant.settles
+        cs = ctrl.init(key, n, m, S, extra["noise"], settles)
         tracking = task.path is not None
         if tracking:
             cs = start_tracking(cs)
@@ -126,8 +118,9 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
         # The scan of this episode's own budget: the iterations from it on change nothing.
         T_own = T - static_episode.budget + extra["budget"] if bucketed else T
 
+
         def body(carry, i):
-            ps, cs, left, fault, at_stop, frames = carry
+            ps, cs, left, fault, at_stop, frames, waited = carry
             first = (i < 0) if lead else jnp.asarray(False)  # the opening iteration: it only computes the start pose
             past = (i >= T_own) if bucketed else jnp.asarray(False)  # beyond the budget's own scan
             pl = plant_at(i)
@@ -143,7 +136,12 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
                 lost = jnp.any(jnp.isnan(obs), axis=-1)
             aux = model_aux(pl, model, ps) if with_model else None
             aim, want = goal(i)
+            if wait:  # hold after a command; then decide on the mean of the frames taken since
+                obs, waiting, waited = stages.wait_frame(waited, obs, extra["latency"] if delay_slots else 0, extra["wait"],
+                                                         (cs.status.steps < episode.budget) & ~first)
             cs_new, b, info = episode_step(ctrl, cs, obs, aim, aux, episode.budget)
+            if wait:
+                cs_new, b, info = stages.wait_hold(waiting, cs, cs_new, b, info, ctrl.idle_info or default_idle_info)
             # A plant that failed: the episode stops where it is (reported as numerical). The opening
             # iteration keeps the controller's state and sends nothing.
             cs_new, b = stages.hold(fault | first | past, cs, cs_new, b)
@@ -151,6 +149,8 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
             at_stop = jnp.where((cs_new.status.phase == DONE) & (cs.status.phase != DONE), true_dist, at_stop)
             moving = ((cs_new.status.phase != DONE) | settling) & ~fault & ~past
             ps = stages.advance(ps, actuate(pl, ps, b, first), moving)
+            if wait:
+                waited = stages.after_command(waited, jnp.any(b != 0) & moving)
             out = {}
             if tracking:  # the tracking error of every step, on the true poses
                 out["track"] = tracking_errors(true_obs.astype(want.dtype), want, true_dist)
@@ -162,17 +162,18 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
                 out.update(plant.kind.trace_columns(pl, ps))  # the mode's own (a tendon robot's backbone)
                 if tracking:  # the path and the true poses, for pictures
                     out["target"], out["pose"] = want, true_obs.astype(want.dtype)
-            return (ps, cs_new, left, fault, at_stop, frames), out
+            return (ps, cs_new, left, fault, at_stop, frames, waited), out
 
         left0, at_stop0 = jnp.zeros((n,), jnp.int32), jnp.full((n,), jnp.inf, task.targets.dtype)
         frames0 = jnp.zeros((delay_slots, n, 8), task.targets.dtype) if delay_slots else None
+        waited0 = stages.init_wait(n, task.targets.dtype) if wait else None
 
         def finished(carry, i):  # nothing changes from here on; traces, tracking, settling, a change go on
-            _, cs, _, fault, _, _ = carry
+            _, cs, _, fault, _, _, _ = carry
             return (cs.status.phase == DONE) | fault | ((i >= T_own) if bucketed else jnp.asarray(False))
 
-        (ps, cs, _, fault, at_stop, _), tr = episode_loop(
-            body, (ps, cs, left0, jnp.asarray(False), at_stop0, frames0), -1 if lead else 0, T,
+        (ps, cs, _, fault, at_stop, _, _), tr = episode_loop(
+            body, (ps, cs, left0, jnp.asarray(False), at_stop0, frames0, waited0), -1 if lead else 0, T,
             finished if early_exit and not (trace or tracking or settling or change) else None, axis_name)
         if lead:  # the opening iteration's rows
             tr = jax.tree_util.tree_map(lambda x: x[1:], tr)
@@ -204,22 +205,22 @@ def episode_fn(config, episode, trace: bool, change: bool = False, early_exit: b
 
 
 def compiled_chunk(config, episode, trace: bool, plant_batched: bool = False, change: bool = False,
-                   early_exit: bool = True, delay_slots: int = 0):
+                   early_exit: bool = True, delay_slots: int = 0, wait: bool = False):
     """The jitted, vmapped (over ``EPISODES_AXIS``) episode program of ``config`` and ``episode`` (``episode_fn``),
-    memoised per (config, episode, trace, batched plant, change, early exit, delay slots): ``fn(plant, tasks, keys,
-    S, model, extra)``. ``compiled_chunk.cache_info()`` tells how many configurations this process has built programs
-    for."""
+    memoised per (config, episode, trace, batched plant, change, early exit, delay slots, wait stage): ``fn(plant,
+    tasks, keys, S, model, extra)``. ``compiled_chunk.cache_info()`` tells how many configurations this process has
+    built programs for."""
     return _compiled_chunk(config, episode, bool(trace), bool(plant_batched), bool(change), bool(early_exit),
-                           int(delay_slots))
+                           int(delay_slots), bool(wait))
 
 
 @functools.lru_cache(maxsize=32)
 def _compiled_chunk(config, episode, trace: bool, plant_batched: bool, change: bool, early_exit: bool,
-                    delay_slots: int = 0):
-    ep = episode_fn(config, episode, trace, change, early_exit, EPISODES_AXIS, delay_slots)
+                    delay_slots: int = 0, wait: bool = False):
+    ep = episode_fn(config, episode, trace, change, early_exit, EPISODES_AXIS, delay_slots, wait)
     pa = 0 if plant_batched else None
     extra_axes = {"noise": None, "dropout": None, "numbers": None, "episode": None, "lookahead": None, "budget": None,  # lookahead: tracking only
-                  **({"latency": None} if delay_slots else {}),
+                  **({"latency": None} if delay_slots else {}), **({"wait": None} if wait else {}),
                   **({"after": pa, "change_step": None, "reset_memory": None} if change else {})}
     return jax.jit(jax.vmap(ep, in_axes=(pa, 0, 0, None, None, extra_axes), axis_name=EPISODES_AXIS))
 
@@ -279,6 +280,7 @@ def run_episodes(
             f"got {tasks.targets.shape} and {tasks.start_q.shape}"
         )
     check_targets(tasks.targets)
+    check_latency(engine.latency, episode.confirm)
     if tasks.path is not None:
         check_paths(tasks.path, B, n, int(episode.budget) + 1)
     dtype = jnp.dtype(engine.dtype)
@@ -323,8 +325,11 @@ def run_episodes(
     # compiles once.
     static, static_episode = program_config(config, episode, engine)
     slots = latency_slots(engine)
-    # The variant names the program; a program without a latency buffer keeps the key it had before there was one.
-    variant = (bool(engine.trace), bool(plant_batched), change, bool(engine.early_exit), *((slots,) if slots else ()))
+    # The variant names the program; a program without a latency buffer (or wait stage) keeps the key it had
+    # before there was one.
+    # The wait stage comes with a latency buffer, so that one program serves a sweep over the wait too.
+    wait = int(engine.wait) > 0 or slots > 0
+    variant = (bool(engine.trace), bool(plant_batched), change, bool(engine.early_exit), *((slots, True) if wait else ()))
     fn = compiled_chunk(static, static_episode, *variant)
     # The inputs are made on the host (NumPy): a conversion on the device would compile a small program.
     values = {k: np.asarray(v, dtype) for k, v in numbers(config).items()} if engine.traced_numbers else {}
@@ -334,7 +339,7 @@ def run_episodes(
              "dropout": np.asarray([engine.dropout_rate, engine.dropout_burst], dtype),
              "lookahead": np.int32(engine.lookahead),
              "budget": np.int32(episode.budget) if engine.traced_numbers else None,
-             **({"latency": np.int32(engine.latency)} if slots else {})}
+             **({"latency": np.int32(engine.latency)} if slots else {}), **({"wait": np.int32(engine.wait)} if wait else {})}
     tracking, settling = tasks.path is not None, plant.settles and tasks.path is None
     frames = scan_length(config, episode, m, tracking, settling)
     outs = []

@@ -5,6 +5,9 @@ them; brax's wrappers are the model).
 - ``goal``: the targets a step aims at and those it is judged on (a tracking task: ``lookahead`` steps ahead);
 - ``tracker_frame``: what the tracker shows (noise, then dropouts: a lost point's row is NaN);
 - ``delayed``: what the controller sees of it, ``latency`` steps late (``EngineConfig.latency``);
+- ``look``, ``rested`` and ``wait_hold``: the look-then-move tracker model (``EngineConfig.wait``): after each
+  command the episode holds for ``wait`` steps, and the controller decides on the mean of the frames taken
+  after the command (those the latency has let through), not on a stale or single noisy one;
 - ``hold``: a step that must not act (the plant failed, the opening iteration, past the budget's own scan)
   keeps the controller's state and sends nothing;
 - ``advance``: the plant moves while the episode is live (or its servos settle after the stop);
@@ -13,13 +16,19 @@ them; brax's wrappers are the model).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.episode import DONE, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
+from kmfjax.control.bookkeeping import held_status
+from kmfjax.control.episode import DONE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
+from kmfjax.control.termination import missing
+from kmfjax.dq import dq_normalize
 from kmfjax.sim.tracker import dropouts, noisy
 
-__all__ = ["scenario_plant", "goal", "tracker_frame", "delayed", "hold", "advance", "judge"]
+__all__ = ["scenario_plant", "goal", "tracker_frame", "delayed", "look", "rested", "init_wait", "wait_frame",
+           "after_command", "wait_hold", "hold", "advance", "judge"]
 
 
 def scenario_plant(plant, i, after=None, change_step=None):
@@ -61,6 +70,63 @@ def delayed(frames, obs, latency, fill):
     controller sees the start pose."""
     frames = jnp.where(fill, jnp.broadcast_to(obs, frames.shape), jnp.concatenate([obs[None], frames[:-1]]))
     return frames[latency], frames
+
+
+def look(acc, count, obs, fresh):
+    """``(acc, count)``: the sums ``(n, 8)`` and counts ``(n,)`` of the frames at rest since the last command,
+    with this step's ``obs (n, 8)`` added where ``fresh`` (a frame taken after the command) and not lost (a NaN
+    row). Each row is summed with the sign that agrees with what is summed so far (``q`` and ``-q`` are one
+    pose)."""
+    add = fresh & ~missing(obs)
+    ref = jnp.where((count > 0)[:, None], acc, obs)
+    sign = jnp.where(jnp.sum(ref[:, :4] * obs[:, :4], axis=-1) < 0, -1.0, 1.0).astype(obs.dtype)
+    acc = acc + jnp.where(add[:, None], sign[:, None] * jnp.nan_to_num(obs), 0.0)
+    return acc, count + add.astype(count.dtype)
+
+
+def rested(acc, count, obs):
+    """``(n, 8)``: the pose a controller decides on after a wait: the mean of the frames at rest (``look``'s sums,
+    normalised: for the small spread of tracker noise, the mean pose), and ``obs`` for a point with none."""
+    mean = dq_normalize(acc / jnp.maximum(count, 1).astype(acc.dtype)[:, None])
+    return jnp.where((count > 0)[:, None], mean, obs)
+
+
+def init_wait(n: int, dtype):
+    """The wait stage's carry before the first command: ``(since, acc, count)``: steps since the last command
+    (large: the first decision does not wait) and ``look``'s sums and counts."""
+    return jnp.asarray(1 << 30, jnp.int32), jnp.zeros((n, 8), dtype), jnp.zeros((n,), jnp.int32)
+
+
+def wait_frame(waited, obs, latency, wait, may_wait):
+    """``(obs, waiting, waited)`` of a step: this step's frame ``obs (n, 8)`` (as the controller sees it, ``latency``
+    steps late) joins the frames at rest where it was taken after the last command; the episode waits while fewer
+    than ``wait`` steps have passed since the command (and ``may_wait``: not past the budget, not the opening
+    iteration); a decision after a wait sees the mean of the frames at rest (``rested``), a wait of 0 the frame."""
+    since, acc, count = waited
+    acc, count = look(acc, count, obs, since > latency)
+    waiting = (since <= wait) & may_wait
+    obs = jnp.where((wait > 0) & ~waiting, rested(acc, count, obs), obs)
+    return obs, waiting, (since, acc, count)
+
+
+def after_command(waited, sent):
+    """The wait stage's carry for the next step: where a command was ``sent``, the next step is the first after it,
+    with no frame at rest yet."""
+    since, acc, count = waited
+    return jnp.where(sent, 1, since + 1), jnp.where(sent, 0.0, acc), jnp.where(sent, 0, count)
+
+
+def wait_hold(waiting, state, new, b, info, idle_info):
+    """``(state, b, info)`` of a step the episode waits on (``waiting``): the controller's ``state`` as it was,
+    the step counted against the budget (``held_status``), no command, and the controller's idle trace row
+    (``idle_info(info)``) with phase ``HOLD``; else ``new``, ``b`` and ``info`` as the controller gave them."""
+    status = held_status(state.status)
+    held = dataclasses.replace(state, status=status) if dataclasses.is_dataclass(state) else state._replace(status=status)
+    state = jax.tree_util.tree_map(lambda h, nw: jnp.where(waiting, h, nw), held, new)
+    idle = idle_info(info)
+    info = {k: jnp.where(waiting, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}
+    info["phase"] = jnp.where(waiting, HOLD, info["phase"]).astype(jnp.int32)
+    return state, jnp.where(waiting, jnp.zeros_like(b), b), info
 
 
 def hold(stop, old, new, b):

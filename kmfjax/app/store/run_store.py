@@ -59,7 +59,7 @@ IGNORED_KEYS = ("progress", "engine.devices", "engine.compilation_cache", "engin
 # mode of one's own; ``task.label``: a path's name in the results, where it is not its shape).
 NULL_UNLESS_SET = ("plant.module", "task.label")
 # Keys added later whose default is not null (``engine.latency``: 0, no latency): left out while at it.
-DEFAULT_UNLESS_SET = {"engine.latency": 0, "engine.latency_slots": 0}
+DEFAULT_UNLESS_SET = {"engine.latency": 0, "engine.latency_slots": 0, "engine.wait": 0, "controller.latency": 0}
 
 
 SUMMARY, EPISODES, LOCK, MANIFEST = "summary.json", "episodes.parquet", "run.lock", "manifest.json"
