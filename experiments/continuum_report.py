@@ -5,7 +5,8 @@
 
 Tables (markdown):
 
-1. per (robot, scenario, sigma, budget, controller): success within the budget with its Wilson 95%
+1. per (robot, scenario, engine.wait, the latency the controller was told (``told``: its
+   ``controller.latency`` override), sigma, budget, controller): success within the budget with its Wilson 95%
    interval, steps (failures counted at the budget) as median [q25, q75], the median final error
    (largest dq_dist over the points), and the episodes with quasi-static steps that did not settle;
 2. paired against Broyden on the same targets (``target_id``), per robot, scenario, sigma and budget:
@@ -24,9 +25,10 @@ import pandas as pd
 
 from kmfjax.analysis.paper import cell_stats, censored_steps
 from kmfjax.analysis.stats import paired_comparison
+from kmfjax.app.store.job_status import run_overrides
 from kmfjax.app.store.results import load
 
-KEYS = ["robot", "scenario", "sigma", "budget"]
+KEYS = ["robot", "scenario", "wait", "told", "sigma", "budget"]
 
 
 def summary(df: pd.DataFrame) -> pd.DataFrame:
@@ -97,6 +99,11 @@ def main(argv=None):
     df = load(a.paths)
     if "target_id" not in df:
         df["target_id"] = df["episode"]
+    if "wait" not in df:  # runs from before engine.wait
+        df["wait"] = 0
+    # the latency the controller was told (controller.latency, a command-line override; 0 when not given)
+    told = {d: int(run_overrides(d).get("controller.latency", 0)) for d in df["run_dir"].unique()} if "run_dir" in df else {}
+    df["told"] = df["run_dir"].map(told).fillna(0).astype(int) if told else 0
     print("## Success and steps\n")
     print(_md(summary(df)))
     vs = versus(df)

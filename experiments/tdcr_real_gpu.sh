@@ -3,7 +3,8 @@
 # run in a process of its own, all at once (their compiles overlap on the machine's cores; each process
 # takes a small share of the GPU's memory), then the study's tables (experiments/continuum_report.py).
 #   OUT=/some/dir bash experiments/tdcr_real_gpu.sh
-#   CONTROLLERS="kmf broyden" SCENARIOS="nominal tracker_latency" ROBOT=tdcr2 EPISODES=1000 bash ...
+#   CONTROLLERS="kmf broyden" SCENARIOS="nominal tracker_latency tracker_latency:engine.wait=2" ROBOT=tdcr2 bash ...
+# A scenario may carry overrides of its own after a colon, comma-separated (its run is named after them).
 # With POINTS=1 (default) also the points study on tdcr3 (experiment=continuum_points: 1, 2, 3 points).
 # Test targets (seed=1000), one chunk of EPISODES. The runs and their logs are packed into $OUT/runs.tgz every
 # minute and at the end (a device call brings back at most 8 files); each run stops after LIMIT_S (540) s.
@@ -11,22 +12,26 @@ set -u
 OUT=${OUT:-/tmp/tdcr_real_gpu}
 RUNS=${RUNS:-/tmp/tdcr_real_runs}
 CONTROLLERS=${CONTROLLERS:-kmf broyden}
-SCENARIOS=${SCENARIOS:-nominal tracker_latency tendon_friction backlash tdcr_real}
+SCENARIOS=${SCENARIOS:-nominal tracker_latency tracker_latency:controller.latency=2 tracker_latency:engine.wait=2 tendon_friction backlash tdcr_real tdcr_real:controller.latency=2 tdcr_real:engine.wait=2}
 ROBOT=${ROBOT:-tdcr2}
 EPISODES=${EPISODES:-1000}
 LIMIT_S=${LIMIT_S:-540}  # each run stops here, so the packing at the end still happens within a call's limit
 mkdir -p "$OUT" "$RUNS"
 (while sleep 60; do (cd "$RUNS" && tar czf "$OUT/runs.tgz.tmp" . && mv "$OUT/runs.tgz.tmp" "$OUT/runs.tgz"); done) &
 packer=$!
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.06}
+# Every process takes an equal share of the GPU's memory (all of them at once must fit: 19 at 0.06 aborted).
+n_runs=$(( $(echo $CONTROLLERS | wc -w) * $(echo $SCENARIOS | wc -w) + ${POINTS:-1} ))
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.85 / $n_runs, 3))")}
 t0=$(date +%s)
 pids=()
 for c in $CONTROLLERS; do
-  for s in $SCENARIOS; do
+  for entry in $SCENARIOS; do  # scenario[:override,override...], e.g. tracker_latency:engine.wait=2
+    s=${entry%%:*}; extra=(); name=${c}_$s
+    if [ "$entry" != "$s" ]; then IFS=, read -ra extra <<< "${entry#*:}"; name=${name}_$(echo "${entry#*:}" | tr -c 'a-zA-Z0-9_\n' '_'); fi
     ( timeout $LIMIT_S python3 -m kmfjax.app.cli experiment=continuum seed=1000 episodes=$EPISODES engine.chunk_size=$EPISODES \
-        progress=false controller=$c robot=$ROBOT scenario=$s "$@" hydra.run.dir=$RUNS/${c}_$s \
-        > "$RUNS/${c}_$s.log" 2>&1 || echo "FAILED: $c $s (see $RUNS/${c}_$s.log)"
-      echo "done: $c $s after $(( $(date +%s) - t0 )) s" ) &
+        progress=false controller=$c robot=$ROBOT scenario=$s "${extra[@]}" "$@" hydra.run.dir=$RUNS/$name \
+        > "$RUNS/$name.log" 2>&1 || echo "FAILED: $name (see $RUNS/$name.log)"
+      echo "done: $name after $(( $(date +%s) - t0 )) s" ) &
     pids+=($!)
   done
 done

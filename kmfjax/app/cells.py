@@ -32,7 +32,7 @@ __all__ = ["CellInputs", "cell_inputs", "cell_tasks", "run_chunk", "EPISODE_COLU
 EPISODE_COLUMNS = (
     "experiment", "scenario", "robot", "controller", "seed", "cell", "arrangement", "points", "n_points", "dof", "task",
     "target_id", "episode", "success", "steps", "explore_steps", "discovery_steps", "failure_reason",
-    "final_dist_max", "chunk_wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate",
+    "final_dist_max", "chunk_wall_s", "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate", "latency", "wait",
 )
 
 
@@ -119,7 +119,8 @@ def run_chunk(p: Plan, cell: Cell, c: CellInputs, key, chunk: Chunk):
     res.pop("wall_s", None)  # the engine's share per episode; a row holds the chunk's own time instead
     meta = {"experiment": p.experiment, "scenario": p.scenario, "robot": robot.name, "controller": p.label,
             "noise_pos": float(p.engine.noise_pos), "noise_rot": float(p.engine.noise_rot),
-            "dropout_rate": float(p.engine.dropout_rate), "seed": p.seed, "cell": cell.index,
+            "dropout_rate": float(p.engine.dropout_rate), "latency": int(p.engine.latency), "wait": int(p.engine.wait),
+            "seed": p.seed, "cell": cell.index,
             "arrangement": cell.arrangement, "points": ",".join(cell.sites), "n_points": len(cell.sites),
             "dof": cell.dof, "task": cell.task, "sigma": float(p.episode.sigma), "budget": int(p.episode.budget)}
     ep = episodes_frame(res, meta, first_index=chunk.start)

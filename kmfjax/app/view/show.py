@@ -45,7 +45,7 @@ FIGURES = ("success.png", "steps.png", "final_dist.png", "distance.png")
 
 #: Columns of the episodes table that can tell groups apart, in the order they are shown.
 _SETTINGS = ("experiment", "controller", "scenario", "robot", "arrangement", "n_points", "dof", "task", "seed",
-             "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate")
+             "sigma", "budget", "noise_pos", "noise_rot", "dropout_rate", "latency", "wait")
 
 
 def group_keys(ep: pd.DataFrame) -> list[str]:
