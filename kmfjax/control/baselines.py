@@ -175,19 +175,16 @@ def _broyden_learn(config: BroydenConfig, state: BaselineState, obs, active):
         s = in_flight.shown(state.sent, state.pending)
         ss = jnp.dot(s, s)
         J = jnp.where(ss > 1e-12, J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12), J)
-        j = jnp.clip(state.probe_index, 0, m - 1)
-        probing = state.probe_index < m
-        b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]
-        return J, probing, b_probe, state.probe_index + probing.astype(jnp.int32)
-    s = state.last_b
-    was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.status.phase == EXPLORE)
-    j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
-    # times the reciprocal: what XLA makes of a division by a constant, so that the probe as data
-    # (kmfjax.engine.traced) gives the same bits as the probe compiled in
-    J_probe = J.at[:, j_last].set(y * (1.0 / config.probe))
-    ss = jnp.dot(s, s)
-    J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
-    J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
+    else:
+        s = state.last_b
+        was_probe = state.has_last & (state.probe_index > 0) & (state.probe_index <= m) & (state.status.phase == EXPLORE)
+        j_last = jnp.clip(state.probe_index - 1, 0, m - 1)
+        # times the reciprocal: what XLA makes of a division by a constant, so that the probe as data
+        # (kmfjax.engine.traced) gives the same bits as the probe compiled in
+        J_probe = J.at[:, j_last].set(y * (1.0 / config.probe))
+        ss = jnp.dot(s, s)
+        J_secant = J + jnp.outer(y - J @ s, s) / jnp.maximum(ss, 1e-12)
+        J = jnp.where(was_probe, J_probe, jnp.where(state.has_last & (ss > 1e-12), J_secant, J))
     j = jnp.clip(state.probe_index, 0, m - 1)
     probing = state.probe_index < m
     b_probe = config.probe * jax.nn.one_hot(j, m, dtype=dtype) * active[j]

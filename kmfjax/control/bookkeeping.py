@@ -35,7 +35,8 @@ import jax.numpy as jnp
 from kmfjax.control.episode import DONE, HOLD, REASON_BUDGET, REASON_NONE
 from kmfjax.control.interface import Controller
 
-__all__ = ["Status", "init_status", "start_tracking", "held_status", "pause", "episode_step", "default_idle_info"]
+__all__ = ["Status", "init_status", "start_tracking", "held_status", "pause", "with_status", "episode_step",
+           "default_idle_info"]
 
 
 @jax.tree_util.register_dataclass
@@ -101,7 +102,8 @@ def default_idle_info(info: dict) -> dict:
     return {k: (v if k == "dist" else jnp.zeros_like(v)) for k, v in info.items()}
 
 
-def _with_status(state, status):
+def with_status(state, status):
+    """``state`` (a controller's state: a dataclass or a named tuple) with ``status``."""
     return dataclasses.replace(state, status=status) if dataclasses.is_dataclass(state) else state._replace(status=status)
 
 
@@ -125,12 +127,12 @@ def episode_step(controller: Controller, state, observation, targets, aux=None, 
     early = state.status.tracking & (new.status.phase == DONE) & new.status.success
     status = dataclasses.replace(new.status, phase=jnp.where(early, state.status.phase, new.status.phase).astype(jnp.int32),
                                  success=new.status.success & ~early, tracking=state.status.tracking)
-    new = _with_status(new, status)
+    new = with_status(new, status)
     info = {k: v for k, v in info.items() if k != "done"}
     idle = (controller.idle_info or default_idle_info)(info)
     if budget is not None:  # out of budget, and the step did not stop: the episode stops it
         over = (state.status.steps >= budget) & (new.status.phase != DONE)
-        spent = _with_status(state, _out_of_budget(state.status))
+        spent = with_status(state, _out_of_budget(state.status))
         new = jax.tree_util.tree_map(lambda s, nw: jnp.where(over, s, nw), spent, new)
         # The step's command is not sent: its row is an idle one (no decision's diagnostics), phase done.
         info = {k: jnp.where(over, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}

@@ -325,9 +325,8 @@ def run_episodes(
     # compiles once.
     static, static_episode = program_config(config, episode, engine)
     slots = latency_slots(engine)
-    # The variant names the program; a program without a latency buffer (or wait stage) keeps the key it had
-    # before there was one.
-    # The wait stage comes with a latency buffer, so that one program serves a sweep over the wait too.
+    # The variant names the program; one without a latency buffer or wait stage keeps the key it had before they
+    # existed. The wait stage comes with every latency buffer, so that one program serves a sweep over the wait.
     wait = int(engine.wait) > 0 or slots > 0
     variant = (bool(engine.trace), bool(plant_batched), change, bool(engine.early_exit), *((slots, True) if wait else ()))
     fn = compiled_chunk(static, static_episode, *variant)

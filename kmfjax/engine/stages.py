@@ -16,12 +16,10 @@ them; brax's wrappers are the model).
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 
-from kmfjax.control.bookkeeping import held_status
+from kmfjax.control.bookkeeping import held_status, pause, with_status
 from kmfjax.control.episode import DONE, HOLD, REASON_BUDGET, REASON_NONE, REASON_NUMERICAL, REASON_TRACKER, REASON_UNSETTLED
 from kmfjax.control.termination import missing
 from kmfjax.dq import dq_normalize
@@ -120,13 +118,11 @@ def wait_hold(waiting, state, new, b, info, idle_info):
     """``(state, b, info)`` of a step the episode waits on (``waiting``): the controller's ``state`` as it was,
     the step counted against the budget (``held_status``), no command, and the controller's idle trace row
     (``idle_info(info)``) with phase ``HOLD``; else ``new``, ``b`` and ``info`` as the controller gave them."""
-    status = held_status(state.status)
-    held = dataclasses.replace(state, status=status) if dataclasses.is_dataclass(state) else state._replace(status=status)
-    state = jax.tree_util.tree_map(lambda h, nw: jnp.where(waiting, h, nw), held, new)
+    state, b, _ = pause(waiting, with_status(state, held_status(state.status)), new, b)  # the shared hold rule
     idle = idle_info(info)
     info = {k: jnp.where(waiting, jnp.asarray(idle[k], v.dtype), v) for k, v in info.items()}
-    info["phase"] = jnp.where(waiting, HOLD, info["phase"]).astype(jnp.int32)
-    return state, jnp.where(waiting, jnp.zeros_like(b), b), info
+    info["phase"] = jnp.where(waiting, HOLD, info["phase"]).astype(jnp.int32)  # the controller's own row otherwise
+    return state, b, info
 
 
 def hold(stop, old, new, b):
